@@ -1,0 +1,96 @@
+"""The compiler: source files in, checked IR out, every diagnostic collected.
+
+Stages (each its own module): source (loading and `use`), declarations (symbol
+table), bodies, poses, scenes. `compile_path` runs them all and applies the
+memory budget before anything is allocated at runtime.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from marionette_lang.compiler.bodies import Bodies
+from marionette_lang.compiler.declarations import collect
+from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.compiler.ir import Body, Scene
+from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.compiler.poses import Poses
+from marionette_lang.compiler.scenes import Scenes
+from marionette_lang.compiler.source import display, load
+
+DEFAULT_MEMORY_BUDGET = 2 * 1024**3
+# Peak runtime bytes per joint and frame: local and world 4x4 float64 matrices,
+# angles, quaternions and the float32 copies handed to USD.
+BYTES_PER_JOINT_FRAME = 400
+
+
+def memory_budget_from_env() -> int:
+    value = os.environ.get("MARIONETTE_MEMORY_BUDGET")
+    return int(value) if value and value.isdigit() else DEFAULT_MEMORY_BUDGET
+
+
+@dataclass(frozen=True)
+class Program:
+    scenes: tuple[Scene, ...]
+    bodies: tuple[Body, ...]
+    root_scenes: tuple[str, ...]  # scenes declared in the file that was compiled
+
+    def scene(self, name: str) -> Scene:
+        return next(s for s in self.scenes if s.name == name)
+
+
+def joint_count(body: Body) -> int:
+    """Segments plus one end joint per leaf (SPEC section 6)."""
+    parents = {s.parent for s in body.segments}
+    return len(body.segments) + sum(1 for i in range(len(body.segments)) if i not in parents)
+
+
+def scene_bytes(scene: Scene) -> int:
+    return scene.frame_count * sum(joint_count(f.body) for f in scene.figures) * BYTES_PER_JOINT_FRAME
+
+
+def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
+                 memory_budget: int | None = None) -> Program | None:
+    """Compile a file; `scene` restricts scene checks to one scene. None when there are errors."""
+    budget = memory_budget if memory_budget is not None else memory_budget_from_env()
+    files = load(Path(path), diags)
+    table = collect(files, diags)
+    bodies = Bodies(table, diags)
+    poses = Poses(table, bodies, diags, clamp)
+    scenes = Scenes(table, bodies, poses, diags)
+    all_bodies = bodies.all()
+    for name in table.pose:
+        decl = poses.decl(name)
+        if decl is not None and decl.target is not None and (body := bodies.get(decl.target)) is not None:
+            poses.values(name, body)
+    root = display(Path(path).resolve())
+    root_scenes = tuple(table.scene_order.get(root, ())) or tuple(table.scene)
+    wanted = list(table.scene)
+    if scene is not None:
+        if scene not in table.scene:
+            diags.error("E050", f"unknown scene `{scene}`", None,
+                        did_you_mean(scene, table.scene) or
+                        ("scenes in this file: " + ", ".join(root_scenes) if root_scenes else "this file has no scene"))
+            wanted = []
+        else:
+            wanted = [scene]
+    out: list[Scene] = []
+    for name in wanted:
+        compiled = scenes.scene(table.scene[name])
+        if compiled is None:
+            continue
+        need = scene_bytes(compiled)
+        if need > budget:
+            decl = table.scene[name]
+            diags.error("E052", f"scene `{name}` needs about {need / 1024**3:.2f} GiB "
+                        f"({compiled.frame_count} frames x {sum(joint_count(f.body) for f in compiled.figures)} "
+                        f"joints), over the memory budget of {budget / 1024**3:.2f} GiB", decl.span,
+                        "shorten `frames`, or raise the budget with --memory-budget BYTES "
+                        "(or MARIONETTE_MEMORY_BUDGET)")
+            continue
+        out.append(compiled)
+    if diags.has_errors:
+        return None
+    return Program(tuple(out), tuple(all_bodies), root_scenes)

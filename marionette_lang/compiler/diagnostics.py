@@ -1,0 +1,96 @@
+"""Diagnostics: located errors and warnings, collected for a whole run.
+
+Every stage appends to one `Diagnostics` bag instead of raising, so a run reports
+all of a file's errors at once (SPEC section 7).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from typing import TextIO
+
+
+@dataclass(frozen=True, order=True)
+class Span:
+    """A source range: 1-based line and column of the first and past-the-last character."""
+
+    path: str
+    line: int
+    col: int
+    end_line: int
+    end_col: int
+
+
+@dataclass(frozen=True)
+class Diagnostic:
+    severity: str  # "error" or "warning"
+    code: str
+    message: str
+    span: Span | None = None
+    hint: str | None = None
+
+
+@dataclass
+class Diagnostics:
+    """The bag every stage writes into; `sources` maps a path to its text for carets."""
+
+    items: list[Diagnostic] = field(default_factory=list)
+    sources: dict[str, str] = field(default_factory=dict)
+
+    def error(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
+        self._add(Diagnostic("error", code, message, span, hint))
+
+    def warning(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
+        self._add(Diagnostic("warning", code, message, span, hint))
+
+    def _add(self, diag: Diagnostic) -> None:
+        if diag not in self.items:  # a shared file seen twice must not repeat itself
+            self.items.append(diag)
+
+    @property
+    def errors(self) -> list[Diagnostic]:
+        return [d for d in self.items if d.severity == "error"]
+
+    @property
+    def has_errors(self) -> bool:
+        return any(d.severity == "error" for d in self.items)
+
+    def render(self, diag: Diagnostic) -> str:
+        return render(diag, self.sources)
+
+    def print(self, stream: TextIO | None = None) -> None:
+        stream = stream or sys.stderr
+        for diag in self.items:
+            print(self.render(diag), file=stream)
+
+
+def render(diag: Diagnostic, sources: dict[str, str]) -> str:
+    """`path:line:col: error[E123]: message`, the source line, a caret run, a hint."""
+    head = f"{diag.severity}[{diag.code}]: {diag.message}"
+    lines: list[str] = []
+    span = diag.span
+    if span is None:
+        lines.append(head)
+    else:
+        lines.append(f"{span.path}:{span.line}:{span.col}: {head}")
+        text = sources.get(span.path)
+        if text is not None:
+            src_lines = text.splitlines()
+            if 1 <= span.line <= len(src_lines):
+                src = src_lines[span.line - 1].expandtabs(1)
+                width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1
+                gutter = f"{span.line:>4} | "
+                lines.append(gutter + src)
+                lines.append(" " * (len(gutter) + span.col - 1) + "^" * max(1, width))
+    if diag.hint:
+        lines.append(f"  hint: {diag.hint}")
+    return "\n".join(lines)
+
+
+class InputError(Exception):
+    """Raised only at the end of a stage whose errors make later stages meaningless."""
+
+    def __init__(self, diagnostics: Diagnostics):
+        super().__init__(f"{len(diagnostics.errors)} error(s)")
+        self.diagnostics = diagnostics

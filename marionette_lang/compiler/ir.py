@@ -1,0 +1,114 @@
+"""The typed IR: frozen dataclasses, each with the span it came from.
+
+Values are in base units (metres, radians, frames). Bodies are fully resolved
+(inheritance applied, species scaled), and figures carry their motion as key
+samples ready for the runtime, so nothing after the compiler looks at syntax.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from marionette_lang.compiler.diagnostics import Span
+
+AXES = ("x", "y", "z")
+Vec3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Lock:
+    """`lock AXIS unless COND > THRESHOLD`: AXIS is held at 0 unless the condition holds."""
+
+    axis: int
+    cond_axis: int
+    threshold: float
+    span: Span
+
+
+@dataclass(frozen=True)
+class Segment:
+    name: str
+    parent: int  # index into Body.segments; -1 for the root
+    length: float
+    radius: float
+    rest: Vec3
+    limits: tuple[tuple[float, float] | None, ...]  # per axis; None is unbounded
+    lock: Lock | None
+    span: Span
+
+
+@dataclass(frozen=True)
+class Body:
+    """A resolved class or species: segments in joint order (parents first, DFS)."""
+
+    name: str
+    kind: str  # "class" or "species"
+    class_name: str
+    lineage: tuple[str, ...]  # the class and its ancestors, nearest first
+    segments: tuple[Segment, ...]
+    root_at: Vec3
+    stature: float | None
+    span: Span
+
+    def index(self, name: str) -> int:
+        for i, seg in enumerate(self.segments):
+            if seg.name == name:
+                return i
+        raise KeyError(name)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.segments)
+
+
+@dataclass(frozen=True)
+class PoseValues:
+    """A pose resolved for one body: every segment's angles and the root translation."""
+
+    angles: tuple[Vec3, ...]
+    root_at: Vec3
+
+
+@dataclass(frozen=True)
+class Clip:
+    """One `play`: a script's keys resolved for the figure, starting at a scene frame."""
+
+    script: str
+    start: int
+    rate: float  # script frames per scene frame (script fps / scene fps)
+    key_frames: tuple[int, ...]
+    keys: tuple[PoseValues, ...]
+    span: Span
+
+
+@dataclass(frozen=True)
+class Figure:
+    name: str
+    body: Body
+    at: Vec3
+    facing: float
+    clips: tuple[Clip, ...]
+    span: Span
+
+
+@dataclass(frozen=True)
+class Camera:
+    name: str
+    eye: Vec3
+    target: Vec3
+    span: Span
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str
+    fps: float
+    start: int
+    end: int
+    figures: tuple[Figure, ...]
+    cameras: tuple[Camera, ...]
+    span: Span
+
+    @property
+    def frame_count(self) -> int:
+        return self.end - self.start + 1

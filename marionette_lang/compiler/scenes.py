@@ -1,0 +1,257 @@
+"""Scripts and scenes: keys become timed pose samples on each figure.
+
+A script's key i falls at the sum of the earlier keys' inbetween counts plus one
+each (`then N` puts N generated frames between two keys). A `play` starts the
+script at a scene frame; script frames map to scene frames by the ratio of rates.
+"""
+
+from __future__ import annotations
+
+import math
+
+from lark import Token, Tree
+
+from marionette_lang.compiler import units
+from marionette_lang.compiler.bodies import Bodies
+from marionette_lang.compiler.declarations import Decl, Table
+from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.compiler.ir import Body, Camera, Clip, Figure, PoseValues, Scene
+from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.compiler.poses import REST, Poses
+from marionette_lang.compiler.syntax import span, subtrees, tokens
+
+DEFAULT_FPS = 30.0
+MAX_FPS = 100_000.0
+MAX_FRAME = 10**12  # frame numbers beyond this are surely typos, and would lose float precision
+
+
+class Scenes:
+    def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics):
+        self.table, self.bodies, self.poses, self.diags = table, bodies, poses, diags
+
+    def _num(self, path: str, tok: Token, kind: str) -> float | None:
+        return units.quantity(str(tok), span(path, tok), kind, self.diags)
+
+    def _count(self, path: str, tok: Token) -> int | None:
+        value = self._num(path, tok, units.COUNT)
+        if value is None:
+            return None
+        if abs(value) > MAX_FRAME:
+            self.diags.error("E051", f"frame number `{tok}` is out of range", span(path, tok),
+                             f"frames lie within +/-{MAX_FRAME:.0e}")
+            return None
+        return int(value)
+
+    def _fps(self, path: str, item: Tree) -> float | None:
+        """`fps 30` as in SPEC section 3: a bare number is frames per second; `30fps`, `30Hz` too."""
+        tok = item.children[0]
+        bare = not units.split(str(tok))[1]
+        value = self._num(path, tok, units.FACTOR if bare else units.RATE)
+        if value is not None and not 0 < value <= MAX_FPS:
+            self.diags.error("E053", f"a frame rate must be above 0 and at most {MAX_FPS:g}fps",
+                             span(path, item))
+            return None
+        return value
+
+    # -- scripts --------------------------------------------------------------------------
+    def clip(self, script: Decl, body: Body, start: int, scene_fps: float, where: Span) -> Clip | None:
+        path = script.path
+        target = str(tokens(next(t for t in subtrees(script.tree) if t.data == "target"))[0])
+        fps = None
+        frames: list[int] = []
+        keys: list[PoseValues] = []
+        key_items = [t for t in subtrees(script.tree) if t.data == "key"]
+        ok = True
+        frame = 0
+        for item in subtrees(script.tree):
+            if item.data == "fps":
+                fps = self._fps(path, item)
+        if not key_items:
+            self.diags.error("E054", f"script `{script.name}` has no keys", script.span,
+                             "add `key POSE then N` lines")
+            return None
+        for n, item in enumerate(key_items):
+            pose_tok = item.children[0]
+            pose = str(pose_tok)
+            values = self._key_pose(path, pose_tok, pose, target, script.name, body)
+            if values is None:
+                ok = False
+            else:
+                keys.append(values)
+            frames.append(frame)
+            if len(item.children) > 1:
+                then = self._count(path, item.children[1])
+                if then is None:
+                    ok = False
+                elif then < 0:
+                    self.diags.error("E023", "an inbetween count cannot be negative", span(path, item.children[1]))
+                    ok = False
+                elif n == len(key_items) - 1:
+                    self.diags.warning("W001", f"`then {then}` on the last key of `{script.name}` has no next key",
+                                       span(path, item.children[1]), "the script ends at its last key")
+                else:
+                    frame += then + 1
+            elif n < len(key_items) - 1:
+                frame += 1
+        if not ok:
+            return None
+        rate = (fps if fps is not None else scene_fps) / scene_fps
+        return Clip(script.name, start, rate, tuple(frames), tuple(keys), where)
+
+    def _key_pose(self, path: str, tok: Token, pose: str, target: str, script: str, body: Body) -> PoseValues | None:
+        if pose != REST:
+            if pose not in self.table.pose:
+                self.diags.error("E030", f"unknown pose `{pose}`", span(path, tok),
+                                 did_you_mean(pose, self.poses.known()))
+                return None
+            decl = self.poses.decl(pose)
+            if decl is None:
+                return None
+            if decl.target not in self.bodies.lineage(target):
+                self.diags.error("E042", f"pose {pose} is for {decl.target}; script {script} is for {target}",
+                                 span(path, tok), f"use a pose declared `for {target}` or for a class it extends")
+                return None
+        return self.poses.values(pose, body)
+
+    # -- scenes ---------------------------------------------------------------------------
+    def scene(self, decl: Decl) -> Scene | None:
+        path, tree = decl.path, decl.tree
+        fps = DEFAULT_FPS
+        frames: tuple[int, int] | None = None
+        figures: list[Figure] = []
+        cameras: list[Camera] = []
+        seen: dict[str, Span] = {}
+        ok = True
+        for item in subtrees(tree):
+            if item.data == "fps":
+                fps = self._fps(path, item) or fps
+            elif item.data == "frames":
+                a, b = (self._count(path, t) for t in item.children)
+                if a is None or b is None:
+                    ok = False
+                elif b < a:
+                    self.diags.error("E051", f"frames {a}..{b} end before they start", span(path, item),
+                                     f"write `frames {b}..{a}`")
+                    ok = False
+                else:
+                    frames = (a, b)
+        for item in subtrees(tree):
+            if item.data not in ("figure", "camera"):
+                continue
+            name = str(item.children[0])
+            where = span(path, item.children[0])
+            if name in seen:
+                self.diags.error("E031", f"`{name}` is already a figure or camera of scene `{decl.name}` "
+                                 f"(line {seen[name].line})", where, "figures and cameras share the scene's names")
+                ok = False
+                continue
+            seen[name] = where
+            if item.data == "figure":
+                fig = self._figure(decl, item, fps)
+                ok = ok and fig is not None
+                if fig is not None:
+                    figures.append(fig)
+            else:
+                cam = self._camera(path, item)
+                ok = ok and cam is not None
+                if cam is not None:
+                    cameras.append(cam)
+        if not ok:
+            return None
+        if frames is None:
+            ends = [c.start + math.ceil(c.key_frames[-1] / c.rate) for f in figures for c in f.clips]
+            frames = (0, max(ends, default=0))
+        return Scene(decl.name, fps, frames[0], frames[1], tuple(figures), tuple(cameras), decl.span)
+
+    def _figure(self, scene: Decl, item: Tree, fps: float) -> Figure | None:
+        path = scene.path
+        name = str(item.children[0])
+        base_tok = tokens(next(t for t in subtrees(item) if t.data == "base"))[0]
+        base = str(base_tok)
+        if base not in self.table.body:
+            self.diags.error("E030", f"unknown class or species `{base}`", span(path, base_tok),
+                             did_you_mean(base, self.table.body))
+            return None
+        body = self.bodies.get(base)
+        if body is None:
+            return None
+        at = (0.0, 0.0, 0.0)
+        facing = 0.0
+        clips: list[Clip] = []
+        ok = True
+        for part in subtrees(item):
+            if part.data == "at":
+                vec = [self._num(path, t, units.LENGTH) for t in part.children]
+                if vec[0] is None or vec[1] is None or vec[2] is None:
+                    ok = False
+                else:
+                    at = (vec[0], vec[1], vec[2])
+            elif part.data == "facing":
+                value = self._num(path, part.children[0], units.ANGLE)
+                ok = ok and value is not None
+                facing = value if value is not None else 0.0
+            elif part.data == "play":
+                clip = self._play(path, part, name, body, fps)
+                ok = ok and clip is not None
+                if clip is not None:
+                    clips.append(clip)
+        if not ok:
+            return None
+        clips.sort(key=lambda c: c.start)
+        return Figure(name, body, at, facing, tuple(clips), span(path, item.children[0]))
+
+    def _play(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Clip | None:
+        script_tok, start_tok = part.children
+        script = str(script_tok)
+        decl = self.table.script.get(script)
+        if decl is None:
+            self.diags.error("E030", f"unknown script `{script}`", span(path, script_tok),
+                             did_you_mean(script, self.table.script))
+            return None
+        target = str(tokens(next(t for t in subtrees(decl.tree) if t.data == "target"))[0])
+        if target not in self.table.body:
+            self.diags.error("E030", f"unknown class `{target}` for script `{script}`", decl.span,
+                             did_you_mean(target, self.table.classes))
+            return None
+        if target not in body.lineage:
+            self.diags.error("E042", f"script {script} is for {target}; figure {figure} is a {body.class_name}",
+                             span(path, script_tok), f"play a script declared `for {body.class_name}`"
+                             + (f" or for one of {', '.join(body.lineage[1:])}" if len(body.lineage) > 1 else ""))
+            return None
+        start = self._count(path, start_tok)
+        if start is None:
+            return None
+        return self.clip(decl, body, start, fps, span(path, part))
+
+    def _camera(self, path: str, item: Tree) -> Camera | None:
+        name = str(item.children[0])
+        spec = next((t for t in subtrees(item) if t.data in ("globe", "look_from")), None)
+        if spec is None:
+            self.diags.error("E055", f"camera `{name}` has no placement", span(path, item),
+                             "write `globe lon 30deg lat 15deg radius 4m` or `from X Y Z look at X Y Z`")
+            return None
+        if spec.data == "look_from":
+            vec = [self._num(path, t, units.LENGTH) for t in spec.children]
+            if any(v is None for v in vec):
+                return None
+            eye, target = tuple(vec[:3]), tuple(vec[3:])
+        else:
+            parts: dict[str, float] = {}
+            for part in subtrees(spec):
+                key, tok = part.children
+                kind = units.LENGTH if str(key) == "radius" else units.ANGLE
+                value = self._num(path, tok, kind)
+                if value is None:
+                    return None
+                parts[str(key)] = value
+            if "radius" not in parts or parts["radius"] <= 0:
+                self.diags.error("E055", f"camera `{name}` needs a positive globe radius", span(path, spec),
+                                 "for example `globe lon 30deg lat 15deg radius 4m`")
+                return None
+            lon, lat, r = parts.get("lon", 0.0), parts.get("lat", 0.0), parts["radius"]
+            eye = (r * math.cos(lat) * math.cos(lon), r * math.cos(lat) * math.sin(lon), r * math.sin(lat))
+            target = (0.0, 0.0, 0.0)
+        if math.dist(eye, target) < 1e-9:  # type: ignore[arg-type]
+            self.diags.error("E055", f"camera `{name}` looks at its own position", span(path, spec))
+            return None
+        return Camera(name, eye, target, span(path, item.children[0]))  # type: ignore[arg-type]

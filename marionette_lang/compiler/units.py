@@ -1,0 +1,82 @@
+"""Units: every dimensioned number carries its unit (SPEC section 1).
+
+Values are normalised to metres, radians, seconds, frames per second and m/s.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+from marionette_lang.compiler.diagnostics import Diagnostics, Span
+
+LENGTH, ANGLE, TIME, RATE, SPEED, FACTOR, COUNT = "length", "angle", "time", "rate", "speed", "factor", "count"
+
+UNITS: dict[str, tuple[str, float]] = {
+    "m": (LENGTH, 1.0),
+    "cm": (LENGTH, 0.01),
+    "mm": (LENGTH, 0.001),
+    "deg": (ANGLE, math.pi / 180.0),
+    "rad": (ANGLE, 1.0),
+    "s": (TIME, 1.0),
+    "ms": (TIME, 0.001),
+    "fps": (RATE, 1.0),
+    "Hz": (RATE, 1.0),
+    "m/s": (SPEED, 1.0),
+}
+EXAMPLES = {LENGTH: "12cm", ANGLE: "90deg", TIME: "0.5s", RATE: "30fps", SPEED: "1.2m/s"}
+_NUMBER = re.compile(r"([+-]?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][+-]?\d+)?)(.*)")
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A number as written: its value in base units, its kind, its unit text and span."""
+
+    value: float
+    kind: str
+    unit: str
+    text: str
+    span: Span
+
+
+def split(text: str) -> tuple[str, str]:
+    match = _NUMBER.fullmatch(text)
+    if match is None:  # the grammar's NUMBER token guarantees a match
+        raise ValueError(text)
+    return match.group(1), match.group(2)
+
+
+def quantity(text: str, span: Span, want: str, diags: Diagnostics) -> float | None:
+    """The value of `text` in base units of kind `want`, or None after reporting why not."""
+    number, unit = split(text)
+    if want == COUNT:
+        if unit or not re.fullmatch(r"[+-]?\d+", number):
+            diags.error("E023", f"`{text}` is not a frame count", span,
+                        "a frame count is a bare whole number such as `12`")
+            return None
+        return float(int(number))
+    if want == FACTOR:
+        if unit:
+            diags.error("E021", f"`{text}` has a unit, but a plain factor is expected", span,
+                        f"write the bare number `{number}`")
+            return None
+        return float(number)
+    if not unit:
+        diags.error("E020", f"`{text}` needs a unit of {want}", span,
+                    f"write it with its unit, for example `{number}{_default_unit(want)}`")
+        return None
+    if unit not in UNITS:
+        known = ", ".join(u for u, (k, _) in UNITS.items() if k == want)
+        diags.error("E022", f"unknown unit `{unit}` in `{text}`", span, f"units of {want}: {known}")
+        return None
+    kind, factor = UNITS[unit]
+    if kind != want:
+        diags.error("E021", f"`{text}` is a {kind}, but a {want} is expected here", span,
+                    f"write a {want}, for example `{EXAMPLES[want]}`")
+        return None
+    return float(number) * factor
+
+
+def _default_unit(kind: str) -> str:
+    return {LENGTH: "cm", ANGLE: "deg", TIME: "s", RATE: "fps", SPEED: "m/s"}[kind]

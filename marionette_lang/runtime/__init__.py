@@ -1,0 +1,1 @@
+"""The kinematic runtime: pure numpy functions over arrays shaped frames x joints."""

@@ -1,0 +1,53 @@
+"""Sampling scripts at scene frames: the thesis's linear inbetweening.
+
+Each angle and the root translation are interpolated separately between keys; a
+script holds its first key before it starts and its last key after it ends; with
+several plays, each rules from its start until the next one starts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from marionette_lang.compiler.ir import Clip, Figure
+
+
+def key_arrays(clip: Clip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K,) key frames, (K, S, 3) angles and (K, 3) root translations of a clip."""
+    frames = np.asarray(clip.key_frames, dtype=np.float64)
+    angles = np.array([k.angles for k in clip.keys], dtype=np.float64)
+    roots = np.array([k.root_at for k in clip.keys], dtype=np.float64)
+    return frames, angles, roots
+
+
+def linear(key_frames: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Piecewise-linear samples of `values` (K, ...) at times `t` (F,), held outside the keys."""
+    if len(key_frames) == 1:
+        return np.broadcast_to(values[0], t.shape + values.shape[1:]).copy()
+    i = np.clip(np.searchsorted(key_frames, t, side="right") - 1, 0, len(key_frames) - 2)
+    span = key_frames[i + 1] - key_frames[i]
+    frac = np.clip((t - key_frames[i]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    frac = frac.reshape(frac.shape + (1,) * (values.ndim - 1))
+    return values[i] + frac * (values[i + 1] - values[i])
+
+
+def sample_figure(figure: Figure, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scene frames (F,) -> (F, S, 3) segment angles and (F, 3) root translations."""
+    body = figure.body
+    if not figure.clips:
+        angles = np.array([s.rest for s in body.segments], dtype=np.float64)
+        return (np.broadcast_to(angles, (len(frames), *angles.shape)).copy(),
+                np.broadcast_to(np.asarray(body.root_at, dtype=np.float64), (len(frames), 3)).copy())
+    angles = np.empty((len(frames), len(body.segments), 3))
+    roots = np.empty((len(frames), 3))
+    starts = np.array([c.start for c in figure.clips])
+    owner = np.clip(np.searchsorted(starts, frames, side="right") - 1, 0, len(figure.clips) - 1)
+    for n, clip in enumerate(figure.clips):
+        mask = owner == n
+        if not mask.any():
+            continue
+        key_frames, key_angles, key_roots = key_arrays(clip)
+        t = (frames[mask] - clip.start) * clip.rate
+        angles[mask] = linear(key_frames, key_angles, t)
+        roots[mask] = linear(key_frames, key_roots, t)
+    return angles, roots

@@ -1,0 +1,64 @@
+"""Rotations in the thesis's convention (SPEC section 5).
+
+`Rx(a)` turns clockwise looking from +x toward the origin, which is the standard
+right-handed rotation by -a; likewise `Ry`, `Rz`. A segment's rotation is
+`Rz(z) @ Ry(y) @ Rx(x)` with column vectors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def euler_matrices(angles: np.ndarray) -> np.ndarray:
+    """(..., 3) angles (x, y, z) in radians -> (..., 3, 3) matrices Rz(z) Ry(y) Rx(x)."""
+    # Clockwise angles: substitute -a into the standard right-handed formulas.
+    cx, cy, cz = np.cos(angles[..., 0]), np.cos(angles[..., 1]), np.cos(angles[..., 2])
+    sx, sy, sz = -np.sin(angles[..., 0]), -np.sin(angles[..., 1]), -np.sin(angles[..., 2])
+    out = np.empty((*angles.shape[:-1], 3, 3))
+    out[..., 0, 0] = cz * cy
+    out[..., 0, 1] = cz * sy * sx - sz * cx
+    out[..., 0, 2] = cz * sy * cx + sz * sx
+    out[..., 1, 0] = sz * cy
+    out[..., 1, 1] = sz * sy * sx + cz * cx
+    out[..., 1, 2] = sz * sy * cx - cz * sx
+    out[..., 2, 0] = -sy
+    out[..., 2, 1] = cy * sx
+    out[..., 2, 2] = cy * cx
+    return out
+
+
+def euler_quaternions(angles: np.ndarray) -> np.ndarray:
+    """(..., 3) angles -> (..., 4) unit quaternions (x, y, z, w) equal to `euler_matrices`."""
+    hx, hy, hz = (-0.5 * angles[..., i] for i in range(3))
+    cx, cy, cz = np.cos(hx), np.cos(hy), np.cos(hz)
+    sx, sy, sz = np.sin(hx), np.sin(hy), np.sin(hz)
+    # qz * qy * qx, each a rotation about its axis by the negated angle.
+    w = cz * cy * cx + sz * sy * sx
+    x = cz * cy * sx - sz * sy * cx
+    y = cz * sy * cx + sz * cy * sx
+    z = sz * cy * cx - cz * sy * sx
+    return np.stack([x, y, z, w], axis=-1)
+
+
+def continuous(quats: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 (frames) so consecutive quaternions lie in one hemisphere.
+
+    q and -q are the same rotation, but tools that interpolate between time samples
+    would take the long way round across a sign flip; the first frame has w >= 0.
+    """
+    q = quats.copy()
+    first = np.where(q[:1, ..., 3:4] < 0, -1.0, 1.0)
+    q[:1] *= first
+    if len(q) > 1:
+        dots = np.sum(q[1:] * q[:-1], axis=-1, keepdims=True)
+        flips = np.where(dots < 0, -1.0, 1.0)
+        q[1:] *= np.cumprod(flips, axis=0)
+    return q
+
+
+def rz(angle: float) -> np.ndarray:
+    """A 4x4 rotation about z by `angle` in the thesis's convention (the figure's facing)."""
+    out = np.eye(4)
+    out[:3, :3] = euler_matrices(np.array([0.0, 0.0, angle]))
+    return out

@@ -1,0 +1,1 @@
+"""USD output (SPEC section 6): animated UsdSkel written through the bulk Sdf API."""

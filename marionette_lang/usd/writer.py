@@ -1,0 +1,135 @@
+"""Writing a scene as USD through the bulk Sdf API, atomically.
+
+Prims are created in a fixed order (scene, then figures and cameras in source order)
+because `.usda` text follows creation order; that and fixed float formatting make
+the output byte-identical for identical sources.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, UsdGeom, Vt
+
+from marionette_lang.compiler.ir import Camera, Figure, Scene
+from marionette_lang.runtime.fk import placement_matrix
+from marionette_lang.usd.arrays import FigureArrays, figure_arrays
+
+FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
+_counter = itertools.count()
+
+
+def gf_matrix(m: np.ndarray) -> Gf.Matrix4d:
+    """USD matrices act on row vectors: transpose our column-vector matrices."""
+    return Gf.Matrix4d(*(np.asarray(m, dtype=np.float64).T.ravel() + 0.0).tolist())
+
+
+def matrix_array(ms: np.ndarray) -> Vt.Matrix4dArray:
+    return Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(np.swapaxes(ms, -1, -2)))
+
+
+def look_at(eye: tuple[float, float, float], target: tuple[float, float, float]) -> np.ndarray:
+    """A camera transform (column vectors): USD cameras look down -Z with +Y up; world +Z is up."""
+    e, t = np.asarray(eye, float), np.asarray(target, float)
+    back = (e - t) / np.linalg.norm(e - t)
+    up = np.array([0.0, 0.0, 1.0]) if abs(back[2]) < 0.999999 else np.array([0.0, 1.0, 0.0])
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = right, np.cross(back, right), back, e
+    return m
+
+
+def _attr(prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: object = None,
+          uniform: bool = False) -> Sdf.AttributeSpec:
+    spec = Sdf.AttributeSpec(prim, name, type_name,
+                             Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
+    if value is not None:
+        spec.default = value
+    return spec
+
+
+def _xform(prim: Sdf.PrimSpec, matrix: np.ndarray) -> None:
+    _attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, gf_matrix(matrix))
+    _attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
+
+
+def _figure(layer: Sdf.Layer, parent: Sdf.PrimSpec, figure: Figure, arrays: FigureArrays,
+            frames: np.ndarray) -> None:
+    root = Sdf.PrimSpec(parent, figure.name, Sdf.SpecifierDef, "SkelRoot")
+    root.customData = {"marionette": {"class": figure.body.class_name,
+                                      "species": figure.body.name if figure.body.kind == "species" else ""}}
+    _xform(root, placement_matrix(figure.at, figure.facing))
+    skel = Sdf.PrimSpec(root, "Skeleton", Sdf.SpecifierDef, "Skeleton")
+    skel.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["SkelBindingAPI"]))
+    joints = Vt.TokenArray(list(arrays.skel.paths))
+    _attr(skel, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
+    _attr(skel, "bindTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.bind_world), uniform=True)
+    _attr(skel, "restTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.rest_local), uniform=True)
+    rel = Sdf.RelationshipSpec(skel, "skel:animationSource")
+    motion_path = skel.path.AppendChild("Motion")
+    rel.targetPathList.explicitItems = [motion_path]
+    motion = Sdf.PrimSpec(skel, "Motion", Sdf.SpecifierDef, "SkelAnimation")
+    _attr(motion, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
+    tr = _attr(motion, "translations", Sdf.ValueTypeNames.Float3Array)
+    ro = _attr(motion, "rotations", Sdf.ValueTypeNames.QuatfArray)
+    sc = _attr(motion, "scales", Sdf.ValueTypeNames.Half3Array)
+    scales = Vt.Vec3hArray.FromNumpy(arrays.scales)
+    for n, frame in enumerate(frames.tolist()):
+        layer.SetTimeSample(tr.path, frame, Vt.Vec3fArray.FromNumpy(arrays.translations[n]))
+        layer.SetTimeSample(ro.path, frame, Vt.QuatfArray.FromNumpy(arrays.rotations[n]))
+        layer.SetTimeSample(sc.path, frame, scales)
+
+
+def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
+    prim = Sdf.PrimSpec(parent, camera.name, Sdf.SpecifierDef, "Camera")
+    _xform(prim, look_at(camera.eye, camera.target))
+    _attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
+
+
+def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays]) -> None:
+    frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
+    with Sdf.ChangeBlock():
+        root = layer.pseudoRoot
+        root.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.z)
+        root.SetInfo(UsdGeom.Tokens.metersPerUnit, 1.0)
+        layer.timeCodesPerSecond = scene.fps
+        layer.framesPerSecond = scene.fps
+        layer.startTimeCode = float(scene.start)
+        layer.endTimeCode = float(scene.end)
+        layer.defaultPrim = scene.name
+        top = Sdf.PrimSpec(layer, scene.name, Sdf.SpecifierDef, "Xform")
+        for figure, figure_arr in zip(scene.figures, arrays, strict=True):
+            _figure(layer, top, figure, figure_arr, frames)
+        for camera in scene.cameras:
+            _camera(top, camera)
+
+
+def scene_arrays(scene: Scene) -> list[FigureArrays]:
+    frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
+    return [figure_arrays(f, frames) for f in scene.figures]
+
+
+def write_scene(scene: Scene, out: Path) -> None:
+    """Write `scene` to `out` via a temporary file in the same folder, checked, then renamed."""
+    from marionette_lang.usd.selfcheck import check_layer
+
+    fmt = FORMATS[out.suffix.lower()]
+    arrays = scene_arrays(scene)
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.{next(_counter)}.tmp.{fmt}")
+    try:
+        layer = Sdf.Layer.CreateNew(str(tmp), args={"format": fmt})
+        if layer is None:
+            raise OSError(f"cannot create {tmp}")
+        build_layer(layer, scene, arrays)
+        if not layer.Save():
+            raise OSError(f"cannot write {tmp}")
+        del layer
+        check_layer(tmp, scene, arrays)
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
