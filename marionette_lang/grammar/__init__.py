@@ -18,7 +18,6 @@ from marionette_lang.compiler.diagnostics import Diagnostics, Span
 
 GRAMMAR = Path(__file__).with_name("marionette.lark")
 _COMMENT = re.compile(r"#[^\n]*")
-MAX_SYNTAX_ERRORS = 20
 
 FRIENDLY = {
     "NAME": "a name", "NUMBER": "a number", "STRING": "a string", "AXIS": "an axis (x, y or z)",
@@ -74,36 +73,21 @@ def bare_parse(text: str) -> Tree:
 
 
 def parse(text: str, path: str, diags: Diagnostics) -> ParsedFile | None:
-    """Parse one file; on syntax errors report each (one per line) and return None."""
+    """Parse one file; on a syntax error report it and return None.
+
+    Only the first syntax error is reported: LALR recovery by skipping tokens mostly
+    produces follow-on errors that are not the user's. Semantic errors, which are
+    independent of each other, are all reported by the later stages.
+    """
     comments: list[Comment] = []
-    errors: list[UnexpectedInput] = []
-
-    def on_error(exc: UnexpectedInput) -> bool:
-        errors.append(exc)
-        return len(errors) < MAX_SYNTAX_ERRORS
-
     _sink.append(comments)
     try:
-        tree = parser().parse(text, on_error=on_error)
+        tree = parser().parse(text)
     except UnexpectedInput as exc:
-        errors.append(exc)
-        tree = None
-    except Exception as exc:  # lark may fail to resume after an error; the first report stands
-        if not errors:
-            diags.error("E001", f"syntax error ({type(exc).__name__})", Span(path, 1, 1, 1, 2))
-        tree = None
+        _report(exc, text, path, diags)
+        return None
     finally:
         _sink.pop()
-    if errors:
-        seen: set[int] = set()
-        for exc in errors:
-            line = getattr(exc, "line", 1) or 1
-            if line in seen:
-                continue
-            seen.add(line)
-            _report(exc, text, path, diags)
-        return None
-    assert tree is not None
     return ParsedFile(path, text, tree, tuple(comments))
 
 
