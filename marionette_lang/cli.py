@@ -14,7 +14,9 @@ from pathlib import Path
 from marionette_lang import __version__
 from marionette_lang.compiler import compile_path, memory_budget_from_env
 from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.compiler.ir import Scene
 from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.compiler.styles import max_points_from_env
 
 OK, INPUT_ERROR, USAGE, INTERNAL = 0, 1, 2, 3
 
@@ -23,6 +25,17 @@ class Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse exits 2 on usage errors, as SPEC wants
         self.print_usage(sys.stderr)
         self.exit(USAGE, f"marionette: error: {message}\n")
+
+
+def byte_count(text: str) -> int:
+    """`--memory-budget BYTES`: a positive whole number of bytes."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of bytes") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"the memory budget must be positive, not {value}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,9 +50,30 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("-o", "--output", type=Path, metavar="OUT", help="default: <stem>.usda beside FILE")
     comp.add_argument("--scene", metavar="NAME", help="the scene to compile when the file has several")
     comp.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
-    for p in (check, comp):
-        p.add_argument("--memory-budget", type=int, metavar="BYTES", default=None,
+    comp.add_argument("--bake", action="store_true",
+                      help="also write per-frame points for consumers without skinning (drops the skel binding)")
+    rend = sub.add_parser("render", help="offscreen frames through OpenImageIO")
+    rend.add_argument("file", type=Path, metavar="FILE")
+    rend.add_argument("-o", "--output", required=True, metavar="OUT",
+                      help="an image path; #### is replaced by the zero-padded frame number")
+    rend.add_argument("--scene", metavar="NAME")
+    rend.add_argument("--clamp", action="store_true")
+    rend.add_argument("--frames", metavar="A..B", help="default: the scene's frames")
+    rend.add_argument("--size", metavar="WxH", default="640x480")
+    rend.add_argument("--style", choices=("stick", "cloud"), help="default: each figure's own style")
+    rend.add_argument("--camera", metavar="NAME", help="default: the scene's first camera")
+    rend.add_argument("--traces", action="store_true", help="draw joint trajectories over the frames")
+    rend.add_argument("--sheet", type=int, metavar="N", help="write one contact sheet of N frames")
+    prev = sub.add_parser("preview", help="interactive PyVista window with a timeline")
+    prev.add_argument("file", type=Path, metavar="FILE")
+    prev.add_argument("--scene", metavar="NAME")
+    prev.add_argument("--clamp", action="store_true")
+    prev.add_argument("--watch", action="store_true", help="recompile on save, keeping camera and frame")
+    for p in (check, comp, rend, prev):
+        p.add_argument("--memory-budget", type=byte_count, metavar="BYTES", default=None,
                        help=f"largest runtime memory a scene may need (default {memory_budget_from_env()})")
+        p.add_argument("--max-points", type=byte_count, metavar="N", default=None,
+                       help=f"largest cloud a figure may have (default {max_points_from_env()})")
     return parser
 
 
@@ -47,7 +81,8 @@ def _check(args: argparse.Namespace) -> int:
     status = OK
     for path in args.files:
         diags = Diagnostics()
-        program = compile_path(path, diags, clamp=args.clamp, memory_budget=args.memory_budget)
+        program = compile_path(path, diags, clamp=args.clamp, memory_budget=args.memory_budget,
+                               max_points=args.max_points)
         diags.print()
         if program is None:
             status = INPUT_ERROR
@@ -70,41 +105,65 @@ def _output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
     return out
 
 
+def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:
+    """Compile `args.file` and pick its scene (`--scene`, or the file's only one); None on errors.
+
+    Shared by compile, render and preview; the caller prints `diags`.
+    """
+    program = compile_path(args.file, diags, clamp=args.clamp, scene=args.scene, memory_budget=args.memory_budget,
+                           max_points=args.max_points)
+    if program is None:
+        return None
+    if args.scene is not None:
+        return program.scene(args.scene)
+    if len(program.root_scenes) != 1:
+        names = ", ".join(program.root_scenes)
+        diags.error("E050", f"`{args.file}` has {len(program.root_scenes)} scenes; pick one with --scene NAME"
+                    if program.root_scenes else f"`{args.file}` has no scene to compile", None,
+                    f"scenes: {names}" if names else "add a `scene NAME { ... }` block")
+        return None
+    return program.scene(program.root_scenes[0])
+
+
 def _compile(args: argparse.Namespace) -> int:
     diags = Diagnostics()
     out = _output_path(args, diags)
     if out is None:
         diags.print()
         return INPUT_ERROR
-    program = compile_path(args.file, diags, clamp=args.clamp, scene=args.scene, memory_budget=args.memory_budget)
-    if program is None:
-        diags.print()
-        return INPUT_ERROR
-    if args.scene is None:
-        if len(program.root_scenes) != 1:
-            names = ", ".join(program.root_scenes)
-            diags.error("E050", f"`{args.file}` has {len(program.root_scenes)} scenes; pick one with --scene NAME"
-                        if program.root_scenes else f"`{args.file}` has no scene to compile", None,
-                        f"scenes: {names}" if names else "add a `scene NAME { ... }` block")
-            diags.print()
-            return INPUT_ERROR
-        scene = program.scene(program.root_scenes[0])
-    else:
-        scene = program.scene(args.scene)
+    scene = load_scene(args, diags)
+    if scene is not None and args.bake:
+        from marionette_lang.usd.geometry import bake_fits
+
+        scene = scene if bake_fits(scene, args.memory_budget, diags) else None
     diags.print()
+    if scene is None:
+        return INPUT_ERROR
     from marionette_lang.usd.writer import write_scene
 
     try:
-        write_scene(scene, out)
+        write_scene(scene, out, bake=args.bake)
     except OSError as exc:
         print(f"error[E061]: cannot write `{out}`: {exc.strerror or exc}", file=sys.stderr)
         return INPUT_ERROR
-    print(f"wrote {out} (scene {scene.name}: {scene.frame_count} frames, "
+    print(f"wrote {out} (scene {scene.name}: {scene.frame_count} frame{'s' * (scene.frame_count != 1)}, "
           f"{len(scene.figures)} figure{'s' * (len(scene.figures) != 1)})", file=sys.stderr)
     return OK
 
 
-COMMANDS = {"check": _check, "compile": _compile}
+def _render(args: argparse.Namespace) -> int:
+    from marionette_lang.preview.render import run
+
+    return run(args)
+
+
+def _preview(args: argparse.Namespace) -> int:
+    from marionette_lang.preview.window import run
+
+    return run(args)
+
+
+COMMANDS = {"check": _check, "compile": _compile, "render": _render, "preview": _preview}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

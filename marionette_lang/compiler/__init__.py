@@ -11,16 +11,15 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from marionette_lang.compiler.bodies import Bodies
-from marionette_lang.compiler.declarations import collect
+from lark import Tree
+
 from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.ir import Body, Scene
 from marionette_lang.compiler.names import did_you_mean
-from marionette_lang.compiler.poses import Poses
-from marionette_lang.compiler.scenes import Scenes
-from marionette_lang.compiler.source import display, load
+from marionette_lang.compiler.syntax import span
 
 DEFAULT_MEMORY_BUDGET = 2 * 1024**3
+LOAD_FAILURES = {"E001", "E010", "E012"}  # a file not UTF-8 or with a syntax error, unreadable, unknown module
 # Peak runtime bytes per joint and frame: local and world 4x4 float64 matrices,
 # angles, quaternions and the float32 copies handed to USD.
 BYTES_PER_JOINT_FRAME = 400
@@ -47,24 +46,46 @@ def joint_count(body: Body) -> int:
     return len(body.segments) + sum(1 for i in range(len(body.segments)) if i not in parents)
 
 
+def size(n: int) -> str:
+    """A byte count for people: `2 GiB`, `1005.83 GiB`, `97.66 KiB`, `512 bytes`."""
+    for unit, scale in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if abs(n) >= scale:
+            return f"{n / scale:.2f}".rstrip("0").rstrip(".") + f" {unit}"
+    return f"{n} bytes"
+
+
 def scene_bytes(scene: Scene) -> int:
     return scene.frame_count * sum(joint_count(f.body) for f in scene.figures) * BYTES_PER_JOINT_FRAME
 
 
 def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
-                 memory_budget: int | None = None) -> Program | None:
+                 memory_budget: int | None = None, max_points: int | None = None) -> Program | None:
     """Compile a file; `scene` restricts scene checks to one scene. None when there are errors."""
+    # The stages are imported here, not at the top: the grammar imports compiler.diagnostics,
+    # and importing the stages with the package would make that import circular.
+    from marionette_lang.compiler.bodies import Bodies
+    from marionette_lang.compiler.declarations import collect
+    from marionette_lang.compiler.poses import Poses
+    from marionette_lang.compiler.scenes import Scenes
+    from marionette_lang.compiler.source import display, load
+
     budget = memory_budget if memory_budget is not None else memory_budget_from_env()
     files = load(Path(path), diags)
+    loaded = len(diags.items)
+    # A file that could not be read or parsed declares nothing, so names it would have declared
+    # are unknown everywhere: those follow-on errors are noise and are dropped below.
+    lost = any(d.code in LOAD_FAILURES for d in diags.errors)
     table = collect(files, diags)
     bodies = Bodies(table, diags)
     poses = Poses(table, bodies, diags, clamp)
-    scenes = Scenes(table, bodies, poses, diags)
+    scenes = Scenes(table, bodies, poses, diags, max_points)
     all_bodies = bodies.all()
     for name in table.pose:
         decl = poses.decl(name)
         if decl is not None and decl.target is not None and (body := bodies.get(decl.target)) is not None:
             poses.values(name, body)
+    for script in table.script.values():
+        scenes.check_script(script)
     root = display(Path(path).resolve())
     root_scenes = tuple(table.scene_order.get(root, ())) or tuple(table.scene)
     wanted = list(table.scene)
@@ -84,13 +105,18 @@ def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
         need = scene_bytes(compiled)
         if need > budget:
             decl = table.scene[name]
-            diags.error("E052", f"scene `{name}` needs about {need / 1024**3:.2f} GiB "
+            frames = next((t for t in decl.tree.children if isinstance(t, Tree) and t.data == "frames"), None)
+            diags.error("E052", f"scene `{name}` needs about {size(need)} "
                         f"({compiled.frame_count} frames x {sum(joint_count(f.body) for f in compiled.figures)} "
-                        f"joints), over the memory budget of {budget / 1024**3:.2f} GiB", decl.span,
+                        f"joints), over the memory budget of {size(budget)}",
+                        decl.span if frames is None else span(decl.path, frames),
                         "shorten `frames`, or raise the budget with --memory-budget BYTES "
                         "(or MARIONETTE_MEMORY_BUDGET)")
             continue
         out.append(compiled)
+    if lost:
+        diags.items[loaded:] = [d for d in diags.items[loaded:]
+                                if not (d.code in ("E030", "E050") and d.message.startswith("unknown "))]
     if diags.has_errors:
         return None
     return Program(tuple(out), tuple(all_bodies), root_scenes)

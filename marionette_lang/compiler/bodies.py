@@ -16,7 +16,7 @@ from marionette_lang.compiler import units
 from marionette_lang.compiler.declarations import Decl, Table
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
 from marionette_lang.compiler.ir import AXES, Body, Lock, Segment
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.compiler.names import did_you_mean, resolve_order
 from marionette_lang.compiler.syntax import span, subtrees, tokens
 
 DEFAULT_RADIUS = 0.05
@@ -75,6 +75,9 @@ class Bodies:
     def _decl(self, name: str) -> BodyDecl | None:
         if name in self._decls:
             return self._decls[name]
+        if not self._active:  # outermost: ancestors first, so a long chain of classes needs no deep recursion
+            for ancestor in resolve_order(name, self._unresolved_base):
+                self._decl(ancestor)
         decl = self.table.body[name]
         if name in self._active:
             loop = [*self._active[self._active.index(name):], name]
@@ -87,6 +90,12 @@ class Bodies:
             self._active.pop()
         self._decls[name] = result
         return result
+
+    def _unresolved_base(self, name: str) -> str | None:
+        base = self._base(self.table.body[name])
+        if base is None or base[0] in self._decls or base[0] not in self.table.body:
+            return None
+        return base[0] if self.table.body[base[0]].kind == "class" else None
 
     def _base(self, decl: Decl) -> tuple[str, Span] | None:
         base = next((t for t in subtrees(decl.tree) if t.data == "base"), None)
@@ -130,10 +139,15 @@ class Bodies:
             where = span(path, item)
             if item.data == "stature":
                 body.stature = self._number(path, item.children[0], units.LENGTH)
+                if body.stature is not None and body.stature <= 0:
+                    diags.error("E039", "a stature must be positive", where)
             elif item.data == "scale":
                 pass  # read by _build for species; a class scale is applied at once below
             elif item.data == "default_radius":
                 body.default_radius = self._number(path, item.children[0], units.LENGTH)
+                if body.default_radius is not None and body.default_radius < 0:
+                    diags.error("E037", "a radius cannot be negative", where)
+                    body.default_radius = None
             elif item.data in ("segment", "root_decl"):
                 name = "root" if item.data == "root_decl" else str(item.children[0])
                 if name in own:
@@ -176,8 +190,8 @@ class Bodies:
                 value = self._number(path, attr.children[0], units.LENGTH)
                 if value is not None and value < 0:
                     self.diags.error("E037", f"a {kind} cannot be negative", where)
-                elif value is not None:
-                    setattr(seg, kind, (value, where))
+                # A bad value was reported; it still counts as stated (no "has no length" after it).
+                setattr(seg, kind, (value if value is not None and value >= 0 else 0.0, where))
             elif kind == "rest":
                 for av in subtrees(attr):
                     axis, tok = av.children
@@ -211,7 +225,7 @@ class Bodies:
                     seg.lock = Lock(AXES.index(str(axis)), AXES.index(str(cond)), value, where)
 
     def _number(self, path: str, tok: Token, kind: str) -> float | None:
-        return units.quantity(str(tok), span(path, tok), kind, self.diags)
+        return units.token_quantity(path, tok, kind, self.diags)
 
     # -- resolved bodies ----------------------------------------------------------
     def _build(self, name: str) -> Body | None:
@@ -240,6 +254,10 @@ class Bodies:
                                 radius=seg.radius * factor if radius is None else radius))
         own_root = self._own_root_at.get(decl.name)
         root_at = own_root if own_root else tuple(v * factor for v in class_body.root_at)
+        if not all(math.isfinite(v) for v in (*root_at, *(x for s in segs for x in (s.length, s.radius)))):
+            self.diags.error("E039", f"species `{decl.name}` scales its class by {factor:g}, "
+                             "beyond the range of numbers", decl.span, "check the stature or scale")
+            return None
         return Body(decl.name, "species", class_name, class_body.lineage, tuple(segs),
                     root_at,  # type: ignore[arg-type]
                     body_decl.stature if body_decl.stature is not None else class_body.stature, decl.span)
@@ -276,9 +294,8 @@ class Bodies:
                 self.diags.error("E039", f"class `{class_body.name}` has no stature to scale from",
                                  span(decl.path, stature), "give the class a `stature`, or use `scale K`")
                 return 1.0
-            if body_decl.stature <= 0:
-                self.diags.error("E039", "a stature must be positive", span(decl.path, stature))
-                return 1.0
+            if body_decl.stature <= 0 or class_body.stature <= 0:
+                return 1.0  # reported where the stature is written
             return body_decl.stature / class_body.stature
         return 1.0
 

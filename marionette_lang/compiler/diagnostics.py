@@ -76,7 +76,9 @@ def render(diag: Diagnostic, sources: dict[str, str]) -> str:
         lines.append(f"{span.path}:{span.line}:{span.col}: {head}")
         text = sources.get(span.path)
         if text is not None:
-            src_lines = text.splitlines()
+            # Lines end at "\n" only, as the lexer counts them; str.splitlines would also
+            # break at \f, \v, U+2028 and others, which may sit in comments and strings.
+            src_lines = [ln.removesuffix("\r") for ln in text.split("\n")]
             if 1 <= span.line <= len(src_lines):
                 src = src_lines[span.line - 1].expandtabs(1)
                 width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1

@@ -82,6 +82,34 @@ class Clip:
 
 
 @dataclass(frozen=True)
+class CloudStyle:
+    """`style cloud { points N seed S bones P% flesh "#rrggbb" bone "#rrggbb" }`; colours linear RGB."""
+
+    points: int = 20000
+    seed: int = 7
+    bones: float = 0.3
+    flesh: Vec3 = (0.1946, 0.0704, 0.0423)  # "#7a4b3a" in linear RGB
+    bone: Vec3 = (0.8879, 0.8879, 0.8879)  # "#f2f2f2" in linear RGB
+
+
+@dataclass(frozen=True)
+class StickStyle:
+    """`style stick { handless footless }`."""
+
+    handless: bool = False
+    footless: bool = False
+
+
+@dataclass(frozen=True)
+class Styles:
+    """Both styles of a figure (USD carries both) and the one drawn by default."""
+
+    cloud: CloudStyle = CloudStyle()
+    stick: StickStyle = StickStyle()
+    default: str = "stick"
+
+
+@dataclass(frozen=True)
 class Figure:
     name: str
     body: Body
@@ -89,14 +117,22 @@ class Figure:
     facing: float
     clips: tuple[Clip, ...]
     span: Span
+    styles: Styles = Styles()
 
 
 @dataclass(frozen=True)
 class Camera:
+    """A viewpoint; `near`, `far`, `size` are the thesis's viewbox: clipping distances and the
+    height of the view window at the near distance (so the vertical field of view is
+    2 atan(size / 2 / near))."""
+
     name: str
     eye: Vec3
     target: Vec3
     span: Span
+    near: float = 0.1
+    far: float = 100.0
+    size: float = 0.0828  # a 45 degree vertical field of view at near = 0.1 m
 
 
 @dataclass(frozen=True)

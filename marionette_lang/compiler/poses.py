@@ -9,24 +9,39 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
+
+from lark import Tree
 
 from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
 from marionette_lang.compiler.ir import AXES, Body, PoseValues
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.compiler.names import did_you_mean, resolve_order
 from marionette_lang.compiler.syntax import span, subtrees, tokens
 
 REST = "rest"
+AXIS_LETTERS = "".join(AXES)  # "xyz": a letter's index is its axis
 
 
-@dataclass(frozen=True)
-class Entry:
+class Entry(NamedTuple):
+    """One line of a pose. Spans are made from its nodes only when there is an error, and
+    the values refer to them by position, so they hold no objects the garbage collector
+    has to follow (a large source has tens of thousands of these)."""
+
     segment: str
-    span: Span
-    angles: tuple[tuple[int, float, Span], ...]
-    at: tuple[tuple[float, float, float], Span] | None
+    path: str
+    item: Tree  # the pose_item
+    angles: tuple[int | float, ...]  # flat (axis, value, k): item.children[k] is the axis_value
+    at: tuple[tuple[float, float, float], int] | None  # the translation and its child index
+
+    @property
+    def span(self) -> Span:
+        return span(self.path, self.item)
+
+    def part_span(self, k: int) -> Span:
+        return span(self.path, self.item.children[k])
 
 
 @dataclass(frozen=True)
@@ -47,11 +62,26 @@ class Poses:
         self._decls: dict[str, PoseDecl | None] = {}
         self._active: list[str] = []
         self._values: dict[tuple[str, str], PoseValues | None] = {}
+        # (pose, class) -> angles and `root at` (None: the body's): a class and its species
+        # share rest angles, limits and locks, so they resolve a pose alike.
+        self._resolved: dict[tuple[str, str], tuple[tuple[tuple[float, float, float], ...],
+                                                    tuple[float, float, float] | None] | None] = {}
+        self._index: dict[str, dict[str, int]] = {}
 
     def decl(self, name: str) -> PoseDecl | None:
         if name not in self._decls:
+            if not self._active:  # outermost: bases first, so a long chain of poses needs no deep recursion
+                for base in resolve_order(name, self._unresolved_base):
+                    self.decl(base)
             self._decls[name] = self._read(self.table.pose[name])
         return self._decls[name]
+
+    def _unresolved_base(self, name: str) -> str | None:
+        base = next((t for t in subtrees(self.table.pose[name].tree) if t.data == "base"), None)
+        if base is None:
+            return None
+        base_name = str(tokens(base)[0])
+        return base_name if base_name in self.table.pose and base_name not in self._decls else None
 
     def known(self) -> list[str]:
         return [REST, *self.table.pose]
@@ -100,20 +130,25 @@ class Poses:
         entries = tuple(self._entry(decl.path, item) for item in subtrees(decl.tree) if item.data == "pose_item")
         return PoseDecl(decl.name, target_name, (*chain, entries), decl.span)
 
-    def _entry(self, path: str, item) -> Entry:
-        angles: list[tuple[int, float, Span]] = []
+    def _entry(self, path: str, item: Tree) -> Entry:
+        angles: list[int | float] = []
         at = None
-        for part in subtrees(item):
+        quantity, diags, angle_of = units.token_quantity, self.diags, units.known(units.ANGLE)
+        children = item.children
+        for k in range(1, len(children)):  # after the segment name: axis_value and at nodes
+            part = children[k]
             if part.data == "axis_value":
                 axis, tok = part.children
-                value = units.quantity(str(tok), span(path, tok), units.ANGLE, self.diags)
+                value = angle_of.get(str(tok))
+                if value is None:
+                    value = quantity(path, tok, units.ANGLE, diags)
                 if value is not None:
-                    angles.append((AXES.index(str(axis)), value, span(path, part)))
+                    angles += (AXIS_LETTERS.index(axis), value, k)
             else:
-                vec = [units.quantity(str(t), span(path, t), units.LENGTH, self.diags) for t in part.children]
+                vec = [quantity(path, t, units.LENGTH, diags) for t in part.children]
                 if vec[0] is not None and vec[1] is not None and vec[2] is not None:
-                    at = ((vec[0], vec[1], vec[2]), span(path, part))
-        return Entry(str(item.children[0]), span(path, item), tuple(angles), at)
+                    at = ((vec[0], vec[1], vec[2]), k)
+        return Entry(str(item.children[0]), path, item, tuple(angles), at)
 
     # -- values for a body --------------------------------------------------------------
     def values(self, name: str, body: Body) -> PoseValues | None:
@@ -123,46 +158,75 @@ class Poses:
         return self._values[key]
 
     def _compute(self, name: str, body: Body) -> PoseValues | None:
-        angles = [list(s.rest) for s in body.segments]
-        root_at = body.root_at
         if name == REST:
-            return PoseValues(tuple(tuple(a) for a in angles), root_at)  # type: ignore[misc]
+            return PoseValues(tuple(s.rest for s in body.segments), body.root_at)
+        key = (name, body.class_name)
+        if key not in self._resolved:
+            self._resolved[key] = self._resolve(name, body)
+        resolved = self._resolved[key]
+        if resolved is None:
+            return None
+        angles, root_at = resolved
+        return PoseValues(angles, body.root_at if root_at is None else root_at)
+
+    def _resolve(self, name: str, body: Body) -> tuple[tuple[tuple[float, float, float], ...],
+                                                       tuple[float, float, float] | None] | None:
         decl = self.decl(name)
         if decl is None:
             return None
+        index = self._index.get(body.class_name)
+        if index is None:
+            index = self._index[body.class_name] = {}
+            for i, seg in enumerate(body.segments):
+                index.setdefault(seg.name, i)
         ok = True
+        root_at = None
+        segments = body.segments
         named: dict[int, Entry] = {}
+        changed: dict[int, list[float]] = {}  # the angles of the segments the pose names
         for entries in decl.chain:
             for entry in entries:
-                try:
-                    i = body.index(entry.segment)
-                except KeyError:
+                i = index.get(entry.segment)
+                if i is None:
                     self.diags.error("E030", f"unknown segment `{entry.segment}` in pose `{name}`", entry.span,
                                      did_you_mean(entry.segment, body.names))
                     ok = False
                     continue
                 named[i] = entry
-                for axis, value, where in entry.angles:
-                    angles[i][axis] = self._check(body, i, axis, value, where)
+                seg = segments[i]
+                row = changed.get(i)
+                if row is None:
+                    row = changed[i] = list(seg.rest)
+                angles = entry.angles
+                for n in range(0, len(angles), 3):
+                    axis, value = angles[n], angles[n + 1]
+                    limit = seg.limits[axis]
+                    if limit is not None and not limit[0] - 1e-9 <= value <= limit[1] + 1e-9:
+                        value = self._check(body, i, axis, value, entry, angles[n + 2])
+                    row[axis] = value
                 if entry.at is not None:
                     if i != 0:
                         self.diags.error("E035", f"only the root takes `at`; `{entry.segment}` is placed by "
-                                         "its parent", entry.at[1])
+                                         "its parent", entry.part_span(entry.at[1]))
                         ok = False
                     else:
                         root_at = entry.at[0]
         for i, entry in named.items():
-            if not self._check_lock(body, i, angles[i], entry.span):
+            if segments[i].lock is not None and not self._check_lock(body, i, changed[i], entry):
                 ok = False
         if not ok:
             return None
-        return PoseValues(tuple(tuple(a) for a in angles), root_at)  # type: ignore[misc]
+        angles = [s.rest for s in body.segments]
+        for i, row in changed.items():
+            angles[i] = (row[0], row[1], row[2])
+        return tuple(angles), root_at
 
-    def _check(self, body: Body, i: int, axis: int, value: float, where: Span) -> float:
+    def _check(self, body: Body, i: int, axis: int, value: float, entry: Entry, k: int) -> float:
         seg = body.segments[i]
         limit = seg.limits[axis]
         if limit is None or limit[0] - 1e-9 <= value <= limit[1] + 1e-9:
             return value
+        where = entry.part_span(k)
         message = (f"`{seg.name}` {AXES[axis]} {deg(value)} is outside its limit "
                    f"{deg(limit[0])}..{deg(limit[1])}")
         if self.clamp:
@@ -172,12 +236,13 @@ class Poses:
         self.diags.error("E040", message, where, "pass `--clamp` to clamp out-of-range angles with a warning")
         return value
 
-    def _check_lock(self, body: Body, i: int, angles: list[float], where: Span) -> bool:
+    def _check_lock(self, body: Body, i: int, angles: list[float], entry: Entry) -> bool:
         seg = body.segments[i]
         lock = seg.lock
         if lock is None or abs(angles[lock.axis]) <= 1e-12 or angles[lock.cond_axis] > lock.threshold:
             return True
         a, c = AXES[lock.axis], AXES[lock.cond_axis]
+        where = entry.span
         message = (f"`{seg.name}` {a} {deg(angles[lock.axis])} breaks its lock: {a} is held at 0deg unless "
                    f"{c} > {deg(lock.threshold)} (here {c} is {deg(angles[lock.cond_axis])})")
         if self.clamp:

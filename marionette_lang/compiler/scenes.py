@@ -15,22 +15,25 @@ from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Camera, Clip, Figure, PoseValues, Scene
+from marionette_lang.compiler.ir import Body, Camera, Clip, Figure, PoseValues, Scene, Styles
 from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.poses import REST, Poses
+from marionette_lang.compiler.styles import StyleReader
 from marionette_lang.compiler.syntax import span, subtrees, tokens
 
 DEFAULT_FPS = 30.0
-MAX_FPS = 100_000.0
+MIN_FPS, MAX_FPS = 0.001, 100_000.0
 MAX_FRAME = 10**12  # frame numbers beyond this are surely typos, and would lose float precision
 
 
 class Scenes:
-    def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics):
+    def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics,
+                 max_points: int | None = None):
         self.table, self.bodies, self.poses, self.diags = table, bodies, poses, diags
+        self.styles = StyleReader(diags, max_points)
 
     def _num(self, path: str, tok: Token, kind: str) -> float | None:
-        return units.quantity(str(tok), span(path, tok), kind, self.diags)
+        return units.token_quantity(path, tok, kind, self.diags)
 
     def _count(self, path: str, tok: Token) -> int | None:
         value = self._num(path, tok, units.COUNT)
@@ -47,13 +50,28 @@ class Scenes:
         tok = item.children[0]
         bare = not units.split(str(tok))[1]
         value = self._num(path, tok, units.FACTOR if bare else units.RATE)
-        if value is not None and not 0 < value <= MAX_FPS:
-            self.diags.error("E053", f"a frame rate must be above 0 and at most {MAX_FPS:g}fps",
+        if value is not None and not MIN_FPS <= value <= MAX_FPS:  # so rates' ratios stay finite
+            self.diags.error("E053", f"a frame rate must lie between {MIN_FPS:g}fps and {MAX_FPS:g}fps",
                              span(path, item))
             return None
         return value
 
     # -- scripts --------------------------------------------------------------------------
+    def _script_target(self, decl: Decl) -> str | None:
+        tok = tokens(next(t for t in subtrees(decl.tree) if t.data == "target"))[0]
+        if str(tok) not in self.table.body:
+            self.diags.error("E030", f"unknown class `{tok}` for script `{decl.name}`", span(decl.path, tok),
+                             did_you_mean(str(tok), self.table.classes))
+            return None
+        return str(tok)
+
+    def check_script(self, decl: Decl) -> None:
+        """Check a script on its own class, so a script no figure plays is checked too."""
+        target = self._script_target(decl)
+        body = self.bodies.get(target) if target is not None else None
+        if body is not None:
+            self.clip(decl, body, 0, DEFAULT_FPS, decl.span)
+
     def clip(self, script: Decl, body: Body, start: int, scene_fps: float, where: Span) -> Clip | None:
         path = script.path
         target = str(tokens(next(t for t in subtrees(script.tree) if t.data == "target"))[0])
@@ -135,6 +153,7 @@ class Scenes:
                     ok = False
                 else:
                     frames = (a, b)
+        styles = self.styles.read(path, [t for t in subtrees(tree) if t.data == "style"], Styles())
         for item in subtrees(tree):
             if item.data not in ("figure", "camera"):
                 continue
@@ -147,7 +166,7 @@ class Scenes:
                 continue
             seen[name] = where
             if item.data == "figure":
-                fig = self._figure(decl, item, fps)
+                fig = self._figure(decl, item, fps, styles)
                 ok = ok and fig is not None
                 if fig is not None:
                     figures.append(fig)
@@ -159,11 +178,16 @@ class Scenes:
         if not ok:
             return None
         if frames is None:
-            ends = [c.start + math.ceil(c.key_frames[-1] / c.rate) for f in figures for c in f.clips]
-            frames = (0, max(ends, default=0))
+            ends = [(c.start + c.key_frames[-1] / c.rate, c) for f in figures for c in f.clips]
+            end, last = max(ends, key=lambda e: e[0], default=(0.0, None))
+            if last is not None and not end <= MAX_FRAME:  # a very slow script runs past any frame
+                self.diags.error("E051", f"script `{last.script}` ends after frame {MAX_FRAME:.0e}", last.span,
+                                 "give the scene `frames A..B`, or check the script's fps")
+                return None
+            frames = (0, math.ceil(end))
         return Scene(decl.name, fps, frames[0], frames[1], tuple(figures), tuple(cameras), decl.span)
 
-    def _figure(self, scene: Decl, item: Tree, fps: float) -> Figure | None:
+    def _figure(self, scene: Decl, item: Tree, fps: float, styles: Styles) -> Figure | None:
         path = scene.path
         name = str(item.children[0])
         base_tok = tokens(next(t for t in subtrees(item) if t.data == "base"))[0]
@@ -198,7 +222,8 @@ class Scenes:
         if not ok:
             return None
         clips.sort(key=lambda c: c.start)
-        return Figure(name, body, at, facing, tuple(clips), span(path, item.children[0]))
+        own = self.styles.read(path, [t for t in subtrees(item) if t.data == "style"], styles)
+        return Figure(name, body, at, facing, tuple(clips), span(path, item.children[0]), own)
 
     def _play(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Clip | None:
         script_tok, start_tok = part.children
@@ -208,10 +233,8 @@ class Scenes:
             self.diags.error("E030", f"unknown script `{script}`", span(path, script_tok),
                              did_you_mean(script, self.table.script))
             return None
-        target = str(tokens(next(t for t in subtrees(decl.tree) if t.data == "target"))[0])
-        if target not in self.table.body:
-            self.diags.error("E030", f"unknown class `{target}` for script `{script}`", decl.span,
-                             did_you_mean(target, self.table.classes))
+        target = self._script_target(decl)
+        if target is None:
             return None
         if target not in body.lineage:
             self.diags.error("E042", f"script {script} is for {target}; figure {figure} is a {body.class_name}",
@@ -254,4 +277,14 @@ class Scenes:
         if math.dist(eye, target) < 1e-9:  # type: ignore[arg-type]
             self.diags.error("E055", f"camera `{name}` looks at its own position", span(path, spec))
             return None
-        return Camera(name, eye, target, span(path, item.children[0]))  # type: ignore[arg-type]
+        box = next((t for t in subtrees(item) if t.data == "viewbox"), None)
+        if box is None:
+            return Camera(name, eye, target, span(path, item.children[0]))  # type: ignore[arg-type]
+        near, far, size = (self._num(path, t, units.LENGTH) for t in box.children)
+        if near is None or far is None or size is None:
+            return None
+        if not 0 < near < far or size <= 0:
+            self.diags.error("E055", f"viewbox of camera `{name}` needs 0 < near < far and a positive size",
+                             span(path, box), "the thesis's usual viewbox is `viewbox 1m 100m 2m`")
+            return None
+        return Camera(name, eye, target, span(path, item.children[0]), near, far, size)  # type: ignore[arg-type]

@@ -7,7 +7,9 @@ the whole chain; a file reached twice (a diamond) is loaded once.
 
 from __future__ import annotations
 
+import codecs
 import os
+from collections.abc import Iterator
 from pathlib import Path
 
 from lark import Tree
@@ -36,10 +38,26 @@ def std_modules() -> list[str]:
 
 
 def load(path: Path, diags: Diagnostics) -> list[ParsedFile]:
-    """Every file the program needs, dependencies before dependants."""
+    """Every file the program needs, dependencies before dependants.
+
+    A depth-first walk over `use` lines with an explicit stack (the files being read, each
+    with its `use` lines still to follow), so a long chain of files needs no deep recursion.
+    """
     order: list[ParsedFile] = []
     done: set[Path] = set()
-    _visit(path.resolve(), [], None, diags, order, done)
+    stack: list[tuple[Path, ParsedFile, Iterator[Tree]]] = []
+    _visit(path.resolve(), stack, None, diags, done)
+    while stack:
+        current, parsed, uses = stack[-1]
+        use = next(uses, None)
+        if use is None:
+            stack.pop()
+            done.add(current)
+            order.append(parsed)
+            continue
+        target, use_span = _resolve_use(use, current, parsed.path, diags)
+        if target is not None:
+            _visit(target, stack, use_span, diags, done)
     return order
 
 
@@ -48,18 +66,35 @@ def _read(path: Path, diags: Diagnostics, at: Span | None) -> str | None:
         if path.stat().st_size > MAX_FILE_BYTES:
             diags.error("E010", f"`{display(path)}` is larger than {MAX_FILE_BYTES} bytes", at)
             return None
-        return path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        diags.error("E001", f"`{display(path)}` is not UTF-8 ({exc.reason} at byte {exc.start})", at)
+        data = path.read_bytes().removeprefix(codecs.BOM_UTF8)  # a byte-order mark is allowed and dropped
+        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")  # universal newlines, as read_text has
+        try:
+            return data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            _not_utf8(path, data, exc, diags)
+            return None
     except OSError as exc:
         diags.error("E010", f"cannot read `{display(path)}`: {exc.strerror}", at)
     return None
 
 
-def _visit(path: Path, chain: list[Path], at: Span | None, diags: Diagnostics,
-           order: list[ParsedFile], done: set[Path]) -> None:
+def _not_utf8(path: Path, data: bytes, exc: UnicodeDecodeError, diags: Diagnostics) -> None:
+    """Locate the first byte that is not UTF-8 inside the file itself, with the line shown."""
+    before = data[: exc.start]
+    line = before.count(b"\n") + 1
+    col = len(before[before.rfind(b"\n") + 1 :].decode("utf-8", errors="replace")) + 1
+    shown = display(path)
+    diags.sources[shown] = data.decode("utf-8", errors="replace")
+    diags.error("E001", f"`{shown}` is not UTF-8 ({exc.reason})",
+                Span(shown, line, col, line, col + 1), "save the file as UTF-8")
+
+
+def _visit(path: Path, stack: list[tuple[Path, ParsedFile, Iterator[Tree]]], at: Span | None,
+           diags: Diagnostics, done: set[Path]) -> None:
+    """Read and parse `path` and push it on `stack`, unless it is done, unreadable or closes a cycle."""
     if path in done:
         return
+    chain = [entry[0] for entry in stack]
     if path in chain:
         loop = [*chain[chain.index(path):], path]
         diags.error("E011", "include cycle: " + " -> ".join(display(p) for p in loop), at,
@@ -75,12 +110,8 @@ def _visit(path: Path, chain: list[Path], at: Span | None, diags: Diagnostics,
         done.add(path)
         return
     _check_version(parsed, diags)
-    for use in parsed.tree.find_data("use"):
-        target, use_span = _resolve_use(use, path, shown, diags)
-        if target is not None:
-            _visit(target, [*chain, path], use_span, diags, order, done)
-    done.add(path)
-    order.append(parsed)
+    uses = [c for c in parsed.tree.children if isinstance(c, Tree) and c.data == "use"]  # top level only
+    stack.append((path, parsed, iter(uses)))
 
 
 def _resolve_use(use: Tree, path: Path, shown: str, diags: Diagnostics) -> tuple[Path | None, Span]:
@@ -98,8 +129,8 @@ def _resolve_use(use: Tree, path: Path, shown: str, diags: Diagnostics) -> tuple
     rel = str(arg)[1:-1]
     target = (path.parent / rel).resolve()
     if not target.is_file():
-        siblings = [p.name for p in target.parent.glob("*.mar")] if target.parent.is_dir() else []
-        hint = did_you_mean(Path(rel).name, siblings)
+        siblings = [p.stem for p in target.parent.glob("*.mar")] if target.parent.is_dir() else []
+        hint = did_you_mean(Path(rel).stem, siblings, lambda stem: stem + ".mar")  # ".mar" is no likeness
         diags.error("E010", f"cannot find `{rel}` (looked for `{display(target)}`)", where,
                     hint or "paths in `use` are relative to the file that says them")
         return None, where

@@ -9,7 +9,10 @@ import math
 import re
 from dataclasses import dataclass
 
+from lark import Token
+
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.compiler.syntax import span
 
 LENGTH, ANGLE, TIME, RATE, SPEED, FACTOR, COUNT = "length", "angle", "time", "rate", "speed", "factor", "count"
 
@@ -50,6 +53,9 @@ def split(text: str) -> tuple[str, str]:
 def quantity(text: str, span: Span, want: str, diags: Diagnostics) -> float | None:
     """The value of `text` in base units of kind `want`, or None after reporting why not."""
     number, unit = split(text)
+    if not math.isfinite(float(number)):
+        diags.error("E024", f"`{text}` is out of range", span, "numbers must lie within +/-1.7e308")
+        return None
     if want == COUNT:
         if unit or not re.fullmatch(r"[+-]?\d+", number):
             diags.error("E023", f"`{text}` is not a frame count", span,
@@ -72,11 +78,40 @@ def quantity(text: str, span: Span, want: str, diags: Diagnostics) -> float | No
         return None
     kind, factor = UNITS[unit]
     if kind != want:
-        diags.error("E021", f"`{text}` is a {kind}, but a {want} is expected here", span,
-                    f"write a {want}, for example `{EXAMPLES[want]}`")
+        diags.error("E021", f"`{text}` is {_a(kind)}, but {_a(want)} is expected here", span,
+                    f"write {_a(want)}, for example `{EXAMPLES[want]}`")
         return None
     return float(number) * factor
 
 
 def _default_unit(kind: str) -> str:
     return {LENGTH: "cm", ANGLE: "deg", TIME: "s", RATE: "fps", SPEED: "m/s"}[kind]
+
+
+def _a(kind: str) -> str:
+    return f"an {kind}" if kind[0] in "aeiou" else f"a {kind}"
+
+
+_KNOWN: dict[str, dict[str, float]] = {}  # kind -> text -> value, for texts that were fine
+_KNOWN_MAX = 100_000
+
+
+def known(want: str) -> dict[str, float]:
+    """The values of the texts of kind `want` seen so far (all well-formed): a fast path
+    that callers try before `token_quantity`."""
+    return _KNOWN.setdefault(want, {})
+
+
+def token_quantity(path: str, tok: Token, want: str, diags: Diagnostics) -> float | None:
+    """`quantity` of a number token, remembered by its text, and with its span made only
+    when there is something to report: sources repeat the same few numbers a lot."""
+    text = str(tok)
+    seen = known(want)
+    value = seen.get(text)
+    if value is None:
+        value = quantity(text, span(path, tok), want, diags)
+        if value is not None:
+            if len(seen) >= _KNOWN_MAX:
+                seen.clear()
+            seen[text] = value
+    return value

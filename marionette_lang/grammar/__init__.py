@@ -1,23 +1,26 @@
 """The lark LALR parser for `.mar` files and its syntax diagnostics.
 
-Comments live inside the separator token (a comment always ends a line), so they are
-collected by a lexer callback and handed to the formatter with their positions.
+Comments live inside the separator token (a comment always ends a line); `comments`
+finds them after a successful parse, with their positions, for the formatter.
 """
 
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
+from lark.grammar import Rule
+from lark.tree import Meta
 
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.compiler.names import did_you_mean
 
 GRAMMAR = Path(__file__).with_name("marionette.lark")
-_COMMENT = re.compile(r"#[^\n]*")
 
 FRIENDLY = {
     "NAME": "a name", "NUMBER": "a number", "STRING": "a string", "AXIS": "an axis (x, y or z)",
@@ -41,34 +44,179 @@ class ParsedFile:
     comments: tuple[Comment, ...]
 
 
-_sink: list[list[Comment]] = []  # the comment list of the parse in progress, if any
+_STRING_OR_COMMENT = re.compile(r'"[^"\n]*"|#[^\n]*')
 
 
-def _on_sep(tok: Token) -> Token:
-    if _sink and "#" in tok:
-        line, col = tok.line or 1, tok.column or 1
-        for m in _COMMENT.finditer(tok):
-            before = tok[: m.start()]
-            nl = before.count("\n")
-            c = col + m.start() if nl == 0 else m.start() - before.rfind("\n")
-            _sink[-1].append(Comment(m.group(), line + nl, c))
-    return tok
+def comments(text: str) -> tuple[Comment, ...]:
+    """The comments of a text that parsed, with their 1-based line and column.
+
+    In text the grammar accepts, a `#` outside a string always starts a comment that
+    runs to the end of the line, so a scan for strings and comments finds exactly the
+    comments the lexer skipped (inside `_SEP` or as `COMMENT`), without a lexer callback
+    on every line's separator.
+    """
+    out: list[Comment] = []
+    line, line_start, pos = 1, 0, 0
+    for m in _STRING_OR_COMMENT.finditer(text):
+        if text[m.start()] != "#":
+            continue
+        start = m.start()
+        newlines = text.count("\n", pos, start)
+        if newlines:
+            line += newlines
+            line_start = text.rfind("\n", pos, start) + 1
+        pos = start
+        out.append(Comment(m.group(), line, start - line_start + 1))
+    return tuple(out)
 
 
-def _on_comment(tok: Token) -> Token:
-    if _sink:
-        _sink[-1].append(Comment(str(tok), tok.line or 1, tok.column or 1))
-    return tok
+class _Tree(Tree):
+    """A parse tree node that knows the first and last tokens it spans (None for an empty
+    node) and makes lark's `Meta` from them when first asked: attributes rather than a
+    `Meta` or a tuple per node keep the parse's garbage-collector load at lark's own."""
+
+    def __init__(self, data: str, children: list, meta: Meta | None = None, first: Token | None = None,
+                 last: Token | None = None) -> None:
+        self.data = data
+        self.children = children
+        self._meta = meta
+        self._first = first
+        self._last = last
+
+    @property
+    def meta(self) -> Meta:
+        m = self._meta
+        if m is None:
+            m = self._meta = Meta()
+            first, last = self._first, self._last
+            if first is not None and last is not None:
+                m.empty = False
+                m.line, m.column, m.start_pos = first.line, first.column, first.start_pos
+                m.end_line, m.end_column, m.end_pos = last.end_line, last.end_column, last.end_pos
+        return m
+
+
+def _ends(children: list) -> tuple[Token | None, Token | None]:
+    """The first and last tokens of a node whose matched children are `children`, as lark's
+    `propagate_positions=True` finds them: keywords and separators included, empty nodes
+    skipped; (None, None) when there are none."""
+    for c in children:
+        if isinstance(c, Token):
+            first = c
+            break
+        first = c._first
+        if first is not None:
+            break
+    else:
+        return None, None
+    c = children[-1]
+    if isinstance(c, Token):
+        return first, c
+    if c._last is not None:
+        return first, c._last
+    for c in reversed(children):
+        if isinstance(c, Token):
+            return first, c
+        if c._last is not None:
+            return first, c._last
+    return None, None  # unreachable: the first loop found a positioned child
+
+
+def _tree_builder(rule: Rule) -> Callable[[list], Tree]:
+    """The reduce callback for `rule`: lark's child filtering and tree building in one step,
+    plus positions.
+
+    It builds the tree lark builds with `maybe_placeholders=False` (keywords and `_`
+    terminals dropped, `_rule` children inlined), with the positions of
+    `propagate_positions=True`, at a fraction of that option's cost (it was most of the
+    front end's budget over a bare parse: bench row c checks both against lark's own).
+    `data` is a plain `str` rather than lark's `Token`, whose `==` runs in Python, so the
+    compiler's many `tree.data == "..."` tests stay cheap.
+    """
+    name = str(rule.origin.name)
+    keep_all = rule.options.keep_all_tokens
+    include = [(i, not sym.is_term and sym.name.startswith("_")) for i, sym in enumerate(rule.expansion)
+               if keep_all or not (sym.is_term and sym.filter_out)]
+    if not rule.expansion:
+        def build_empty(children: list) -> Tree:
+            return _Tree(name, children)
+
+        return build_empty
+
+    # The first and last children nearly always carry the node's ends; `_ends` scans past
+    # empty nodes when they do not.
+    if len(include) == len(rule.expansion) and not any(expand for _, expand in include):
+        def build_all(children: list) -> Tree:
+            c = children[0]
+            first = c if isinstance(c, Token) else c._first
+            c = children[-1]
+            last = c if isinstance(c, Token) else c._last
+            if first is None or last is None:
+                first, last = _ends(children)
+            return _Tree(name, children, None, first, last)
+
+        return build_all
+
+    def build(children: list) -> Tree:
+        c = children[0]
+        first = c if isinstance(c, Token) else c._first
+        c = children[-1]
+        last = c if isinstance(c, Token) else c._last
+        if first is None or last is None:
+            first, last = _ends(children)
+        kept: list = []
+        for i, expand in include:
+            if not expand:
+                kept.append(children[i])
+            elif kept:
+                kept += children[i].children
+            else:  # lark's trick for left recursion: grow the inlined child's list in place
+                kept = children[i].children
+        return _Tree(name, kept, None, first, last)
+
+    return build
+
+
+class _PositionedLark(Lark):
+    """A LALR parser building its trees with `_tree_builder`."""
+
+    def _prepare_callbacks(self) -> None:
+        super()._prepare_callbacks()
+        rules = [key for key in self._callbacks if isinstance(key, Rule)]
+        if any(r.alias or r.options.expand1 or r.options.template_source for r in rules):
+            raise NotImplementedError("_tree_builder handles neither aliases, `?rule`s nor templates")
+        for rule in rules:
+            self._callbacks[rule] = _tree_builder(rule)
+
+
+_PROBE = "class c {\n  segment s parent root length 1cm\n}\n"
 
 
 @lru_cache(maxsize=1)
 def parser() -> Lark:
+    """The parser, built once. `_PositionedLark` leans on lark internals (`_prepare_callbacks`,
+    `_callbacks`); should a lark release change them, a probe parse notices and the plain
+    `reference_parser` (slower, same trees) is used instead."""
+    try:
+        fast = _PositionedLark(GRAMMAR.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=False)
+        probe = fast.parse(_PROBE)
+        if isinstance(probe, _Tree) and probe.children[0].meta.end_line == 3:
+            return fast
+    except (AttributeError, TypeError, NotImplementedError):
+        pass
+    return reference_parser()
+
+
+def reference_parser() -> Lark:
+    """The same grammar built the plain way, with lark's own `propagate_positions=True`:
+    `parser()` must give equal trees with equal positions (checked by bench row c)."""
     return Lark(GRAMMAR.read_text(encoding="utf-8"), parser="lalr", propagate_positions=True,
-                maybe_placeholders=False, lexer_callbacks={"_SEP": _on_sep, "COMMENT": _on_comment})
+                maybe_placeholders=False)
 
 
 def bare_parse(text: str) -> Tree:
-    """Plain lark parsing with no diagnostics work: the benchmark's baseline."""
+    """The project's parser with no diagnostics or comment work (bench row c's baseline is
+    plainer still: `lark.Lark(grammar, parser="lalr")`, no positions)."""
     return parser().parse(text)
 
 
@@ -79,16 +227,12 @@ def parse(text: str, path: str, diags: Diagnostics) -> ParsedFile | None:
     produces follow-on errors that are not the user's. Semantic errors, which are
     independent of each other, are all reported by the later stages.
     """
-    comments: list[Comment] = []
-    _sink.append(comments)
     try:
         tree = parser().parse(text)
     except UnexpectedInput as exc:
         _report(exc, text, path, diags)
         return None
-    finally:
-        _sink.pop()
-    return ParsedFile(path, text, tree, tuple(comments))
+    return ParsedFile(path, text, tree, comments(text))
 
 
 def _report(exc: UnexpectedInput, text: str, path: str, diags: Diagnostics) -> None:
@@ -101,18 +245,25 @@ def _report(exc: UnexpectedInput, text: str, path: str, diags: Diagnostics) -> N
             hint = "names are lowercase identifiers ([a-z_][a-z0-9_]*)"
         elif ch == '"':
             hint = "a string ends on the line it starts"
-        diags.error("E001", f"unexpected character `{ch}`", Span(path, line, col, line, col + 1), hint)
+        shown = f"`{ch}`" if ch.isprintable() else f"U+{ord(ch):04X}"  # a NUL or no-break space is invisible
+        diags.error("E001", f"unexpected character {shown}", Span(path, line, col, line, col + 1), hint)
         return
     if isinstance(exc, UnexpectedEOF) or (isinstance(exc, UnexpectedToken) and exc.token.type == "$END"):
-        last = text.rstrip().splitlines() or [""]
+        last = text.rstrip().split("\n")  # lines as the lexer counts them (not str.splitlines)
         span = Span(path, len(last), max(1, len(last[-1])), len(last), len(last[-1]) + 1)
         diags.error("E001", "unexpected end of file", span, "is a closing `}` missing?")
         return
     assert isinstance(exc, UnexpectedToken)
     tok = exc.token
     shown = "end of line" if tok.type == "_SEP" else f"`{tok}`"
-    expected = sorted({FRIENDLY.get(t, _literal(t)) for t in exc.expected})
-    hint = "expected " + ", ".join(expected[:8]) if expected else None
+    try:  # what can really come next: LALR's merged states make `exc.expected` a wider set
+        acceptable = exc.interactive_parser.accepts() or set(exc.expected)
+    except Exception:
+        acceptable = set(exc.expected)
+    expected = sorted({FRIENDLY.get(t, _literal(t)) for t in acceptable})
+    keywords = [t.lower() for t in acceptable if t.isalpha() and t.isupper() and t not in FRIENDLY]
+    close = did_you_mean(str(tok), keywords) if tok.type == "NAME" else None
+    hint = close or ("expected " + ", ".join(expected[:12]) if expected else None)
     end = col + (1 if tok.type == "_SEP" else len(str(tok)))
     diags.error("E001", f"unexpected {shown}", Span(path, line, col, line, end), hint)
 

@@ -2,7 +2,13 @@
 
 `L_s = T(0, 0, length(parent)) @ Rz(z) @ Ry(y) @ Rx(x)`, `L_root = T(root at) @ R`,
 `W_s = W_parent @ L_s`. The only Python loop is over joints (tens), each step a
-batched matrix product over all frames.
+few array operations over all frames.
+
+Layout: the transforms are (F, J, 4, 4) arrays, but `local_transforms` and
+`world_transforms` keep them in memory as (4, 4, J, F), matrix element by element with
+each joint's frames contiguous, and hand out (F, J, 4, 4) views. Composing one joint
+over all frames then works on long contiguous rows, which is several times faster than
+numpy's batched 4x4 `@` (bench row b); any (F, J, 4, 4) array is accepted.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ def joint_angles(skel: Skeleton, segment_angles: np.ndarray) -> np.ndarray:
 def local_transforms(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) -> np.ndarray:
     """(F, J, 3) joint angles and (F, 3) root translation -> (F, J, 4, 4) local transforms."""
     frames = angles.shape[0]
-    local = np.zeros((frames, skel.size, 4, 4))
+    local = np.zeros((4, 4, skel.size, frames)).transpose(3, 2, 0, 1)  # see the layout note above
     local[..., :3, :3] = euler_matrices(angles)
     local[..., 2, 3] = skel.offsets
     local[:, 0, :3, 3] = root_at
@@ -34,11 +40,34 @@ def local_transforms(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) ->
 
 def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | None = None) -> np.ndarray:
     """(F, J, 4, 4) local -> world (or skeleton space when `placement` is None)."""
-    world = np.empty_like(local)
-    world[:, 0] = local[:, 0] if placement is None else placement @ local[:, 0]
-    for j in range(1, skel.size):
-        world[:, j] = world[:, skel.parents[j]] @ local[:, j]
-    return world
+    frames, joints = local.shape[:2]
+    root = local[:, 0] if placement is None else placement @ local[:, 0]
+    src = local.transpose(2, 3, 1, 0)  # (4, 4, J, F): no copy when `local_transforms` made it
+    if not (_affine(src) and (placement is None or _affine(placement[:, :, None, None]))):
+        world = np.empty((frames, joints, 4, 4))
+        world[:, 0] = root
+        for j in range(1, joints):
+            world[:, j] = world[:, skel.parents[j]] @ local[:, j]
+        return world
+    rows = src[:3]
+    if rows.strides[-1] != rows.itemsize:  # frames not contiguous: one copy beats strided rows
+        rows = np.ascontiguousarray(rows)
+    out = np.empty((4, 4, joints, frames))
+    out[:, :, 0] = root.transpose(1, 2, 0)
+    for j, p in enumerate(skel.parents.tolist()[1:], start=1):
+        # Rows 0-2 of W_parent @ L_j for every frame at once. Both are affine (row 3 is 0 0 0 1),
+        # so W[a, b] = sum_c W_parent[a, c] L_j[c, b] over c < 3, plus W_parent[a, 3] when b = 3.
+        # One einsum over contiguous frames beats nine multiplies and six adds by about a third.
+        np.einsum("acf,cbf->abf", out[:3, :3, p], rows[:, :, j], out=out[:3, :, j])
+        out[:3, 3, j] += out[:3, 3, p]
+    out[3, :3] = 0.0
+    out[3, 3] = 1.0
+    return out.transpose(3, 2, 0, 1)
+
+
+def _affine(m: np.ndarray) -> bool:
+    """Whether every matrix of a (4, 4, ...) stack has the bottom row 0 0 0 1."""
+    return bool(np.all(m[3, :3] == 0.0) and np.all(m[3, 3] == 1.0))
 
 
 def placement_matrix(at: tuple[float, float, float], facing: float) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marionette_lang.compiler.ir import Figure
-from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
+from marionette_lang.runtime.fk import joint_angles, local_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.rotations import continuous, euler_quaternions
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
@@ -29,17 +29,52 @@ def rest_local(figure: Figure, skel: Skeleton) -> np.ndarray:
     return local_transforms(skel, joint_angles(skel, rest), root)[0]
 
 
+def bind_transforms(skel: Skeleton, rest: np.ndarray) -> np.ndarray:
+    """(J, 4, 4) rest locals -> skeleton space, by 4x4 products joint after joint.
+
+    `world_transforms` gives the same up to rounding (~1e-17), but sums in another order;
+    this order is the one `.usda` output has always had, so files stay byte-identical."""
+    world = np.empty_like(rest)
+    world[0] = rest[0]
+    for j in range(1, skel.size):
+        world[j] = world[skel.parents[j]] @ rest[j]
+    return world
+
+
+def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:
+    """(first joint, past-the-last joint, first segment) of each run of consecutive joints."""
+    runs: list[tuple[int, int, int]] = []
+    for seg, j in enumerate(joints.tolist()):
+        if runs and runs[-1][1] == j:
+            runs[-1] = (runs[-1][0], j + 1, runs[-1][2])
+        else:
+            runs.append((j, j + 1, seg))
+    return runs
+
+
 def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     skel = skeleton(figure.body)
     seg_angles, root_at = sample_figure(figure, frames)
-    angles = joint_angles(skel, seg_angles)
-    translations = np.broadcast_to(np.stack([np.zeros(skel.size), np.zeros(skel.size), skel.offsets], -1),
-                                   (len(frames), skel.size, 3)).copy()
+    count, size = len(frames), skel.size
+    joints = skel.segment_joints
+    # Written straight into float32; `+= 0` then turns -0.0 into 0.0, so the text output shows
+    # no stray minus signs (cast first, then add: exactly the values of `astype(...) + 0`).
+    translations = np.zeros((count, size, 3), dtype=np.float32)
+    translations[:, :, 2] = skel.offsets
     translations[:, 0] = root_at
-    rotations = continuous(euler_quaternions(angles))
+    translations += np.float32(0)
+    # End joints do not rotate: their identity quaternions are continuous already, so only the
+    # segments' rotations are computed and made continuous, then copied in run by run (the
+    # segments' joints are in segment order, each leaf's end joint right after it).
+    rotations = np.zeros((count, size, 4), dtype=np.float32)
+    rotations[:, :, 3] = 1.0
+    order = skel.segment_of[joints]
+    quats = continuous(euler_quaternions(seg_angles if np.array_equal(order, np.arange(len(order)))
+                                         else seg_angles[:, order]))
+    for first, last, seg in _runs(joints):
+        rotations[:, first:last] = quats[:, seg:seg + last - first]
+    rotations += np.float32(0)
     rest = rest_local(figure, skel)
-    bind = world_transforms(skel, rest[None])[0]
-    # `+ 0.0` turns -0.0 into 0.0, so the text output shows no stray minus signs.
-    return FigureArrays(skel, rest + 0.0, bind + 0.0, translations.astype(np.float32) + np.float32(0),
-                        rotations.astype(np.float32) + np.float32(0),
-                        np.ones((skel.size, 3), dtype=np.float16))
+    bind = bind_transforms(skel, rest)
+    return FigureArrays(skel, rest + 0.0, bind + 0.0, translations, rotations,
+                        np.ones((size, 3), dtype=np.float16))

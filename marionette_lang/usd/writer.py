@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
@@ -77,11 +78,19 @@ def _figure(layer: Sdf.Layer, parent: Sdf.PrimSpec, figure: Figure, arrays: Figu
     tr = _attr(motion, "translations", Sdf.ValueTypeNames.Float3Array)
     ro = _attr(motion, "rotations", Sdf.ValueTypeNames.QuatfArray)
     sc = _attr(motion, "scales", Sdf.ValueTypeNames.Half3Array)
-    scales = Vt.Vec3hArray.FromNumpy(arrays.scales)
-    for n, frame in enumerate(frames.tolist()):
-        layer.SetTimeSample(tr.path, frame, Vt.Vec3fArray.FromNumpy(arrays.translations[n]))
-        layer.SetTimeSample(ro.path, frame, Vt.QuatfArray.FromNumpy(arrays.rotations[n]))
-        layer.SetTimeSample(sc.path, frame, scales)
+    times = frames.tolist()
+    _samples(layer, tr.path, times, map(Vt.Vec3fArray.FromNumpy, arrays.translations))
+    _samples(layer, ro.path, times, map(Vt.QuatfArray.FromNumpy, arrays.rotations))
+    _samples(layer, sc.path, times, [Vt.Vec3hArray.FromNumpy(arrays.scales)] * len(times))
+
+
+def _samples(layer: Sdf.Layer, path: Sdf.Path, times: list[float], values: Iterable[object]) -> None:
+    """One time sample per frame. There is no bulk call for a whole time-sample map (an
+    attribute spec's `timeSamples` field does not take a Python dict), so this is the
+    bulk Sdf floor; the loop is kept as tight as it goes."""
+    set_sample = layer.SetTimeSample
+    for t, value in zip(times, values, strict=True):
+        set_sample(path, t, value)
 
 
 def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
@@ -90,7 +99,11 @@ def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
     _attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
 
 
-def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays]) -> None:
+def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:
+    """The whole scene into `layer`; each figure's `Cloud` and `Sticks` follow its Skeleton
+    (skinned, or with `bake` posed at every frame: see `usd.geometry`)."""
+    from marionette_lang.usd.geometry import figure_geometry, posed_transforms, write_geometry
+
     frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
     with Sdf.ChangeBlock():
         root = layer.pseudoRoot
@@ -104,6 +117,9 @@ def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays]) -> N
         top = Sdf.PrimSpec(layer, scene.name, Sdf.SpecifierDef, "Xform")
         for figure, figure_arr in zip(scene.figures, arrays, strict=True):
             _figure(layer, top, figure, figure_arr, frames)
+            write_geometry(layer, top.nameChildren[figure.name], figure_geometry(figure, figure_arr.skel),
+                           figure_arr.bind_world, posed_transforms(figure, frames) if bake else None,
+                           frames.tolist())
         for camera in scene.cameras:
             _camera(top, camera)
 
@@ -113,7 +129,7 @@ def scene_arrays(scene: Scene) -> list[FigureArrays]:
     return [figure_arrays(f, frames) for f in scene.figures]
 
 
-def write_scene(scene: Scene, out: Path) -> None:
+def write_scene(scene: Scene, out: Path, bake: bool = False) -> None:
     """Write `scene` to `out` via a temporary file in the same folder, checked, then renamed."""
     from marionette_lang.usd.selfcheck import check_layer
 
@@ -124,11 +140,11 @@ def write_scene(scene: Scene, out: Path) -> None:
         layer = Sdf.Layer.CreateNew(str(tmp), args={"format": fmt})
         if layer is None:
             raise OSError(f"cannot create {tmp}")
-        build_layer(layer, scene, arrays)
+        build_layer(layer, scene, arrays, bake)
         if not layer.Save():
             raise OSError(f"cannot write {tmp}")
         del layer
-        check_layer(tmp, scene, arrays)
+        check_layer(tmp, scene, arrays, bake=bake)
         os.replace(tmp, out)
     finally:
         if tmp.exists():

@@ -1,0 +1,111 @@
+"""`python -m bench` (`make bench`): run every row, print the table, write bench/RESULTS.md.
+
+Each row times a subject and its baseline in this same run, round after round, and
+compares their medians; the targets are issue 2's acceptance line. The machine this
+runs on is usually small and shared, so the absolute times move from run to run and
+only the ratios are claims.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from bench import fk, frontend, large_scene
+from bench.machine import describe
+from bench.timing import Row, fmt_s
+
+RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": frontend.run}
+
+
+HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]
+
+
+def cells(r: Row) -> list[str]:
+    return [f"({r.key})", r.title, r.subject, r.baseline, fmt_s(r.subject_time.median),
+            fmt_s(r.baseline_time.median), f"{r.ratio:.2f}x", f"{r.ratio_name} {r.target}", r.verdict]
+
+
+def table(rows: list[Row]) -> list[str]:
+    head = HEAD
+    body = [cells(r) for r in rows]
+    widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
+    out = [" | ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)),
+           "-|-".join("-" * w for w in widths)]
+    out += [" | ".join(c.ljust(w) for c, w in zip(line, widths, strict=True)) for line in body]
+    return out
+
+
+def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
+    lines = [
+        "# Benchmarks",
+        "",
+        "Written by `make bench` (`python -m bench`); do not edit by hand. Each row times its subject",
+        "against a baseline measured in the same run, alternating the two round after round, and",
+        "compares medians. The machine is small and shared with other work, so absolute times move",
+        "between runs: the ratios are what the targets (issue 2's acceptance line) judge.",
+        "",
+        "## Machine",
+        "",
+        *[f"- {key}: {value}" for key, value in machine.items()],
+        "",
+        "## Results",
+        "",
+        "| " + " | ".join(HEAD) + " |",
+        "| --- | --- | --- | --- | ---: | ---: | ---: | --- | --- |",
+    ]
+    for r in rows:
+        row = cells(r)
+        row[-1] = f"**{row[-1]}**"
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", f"The whole run took {seconds:.0f} s. Ratios are of the medians.", ""]
+    for r in rows:
+        lines += [f"### ({r.key}) {r.title}", ""]
+        lines += [f"- {d}" for d in r.details]
+        lines.append("")
+    lines += [
+        "## Method",
+        "",
+        "- Wall-clock time (`time.perf_counter`); the garbage collector stays on, as in real use. Garbage",
+        "  is collected before each run of rows (a) and (c), and before each batch of (b)'s short runs.",
+        "  One untimed warm-up run of each subject and baseline first, and in (b) one more before each",
+        "  batch of short runs, which follows a long run of the loop.",
+        "- Generated inputs go to `bench/_work/` (ignored by git); see `bench/large_scene.py` and",
+        "  `bench/frontend.py` for the generators and `bench/fk.py` for the kinematics input.",
+        "- Each baseline's output is checked against the subject's: (a) the floor's file against the",
+        "  compiler's, (b) world transforms to 1e-12, (c) the project's parse trees and positions",
+        "  against lark's own `propagate_positions=True`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
+    parser.add_argument("rows", nargs="*", metavar="ROW",
+                        help="rows to run (a, b, c); default all, and only a full run writes RESULTS.md")
+    args = parser.parse_args(argv)
+    unknown = [r for r in args.rows if r not in ROWS]
+    if unknown:
+        parser.error(f"unknown row {unknown[0]!r} (rows: {', '.join(ROWS)})")
+    keys = [k for k in ROWS if k in args.rows] if args.rows else list(ROWS)
+    machine = describe()
+    start = time.perf_counter()
+    rows: list[Row] = []
+    for key in keys:
+        print(f"bench: row ({key}) ...", file=sys.stderr, flush=True)
+        rows.append(ROWS[key]())
+    seconds = time.perf_counter() - start
+    print("\n".join(table(rows)))
+    if keys == list(ROWS):
+        RESULTS.write_text(markdown(rows, machine, seconds), encoding="utf-8")
+        print(f"wrote {RESULTS.relative_to(Path.cwd()) if RESULTS.is_relative_to(Path.cwd()) else RESULTS}")
+    return 0 if all(r.passed for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Seeing the marionette: a PyVista scene view shared by `render` and `preview`."""

@@ -1,0 +1,206 @@
+"""A scene's figures as PyVista actors that `show(frame)` poses in place.
+
+All frames are posed once up front (the runtime is vectorised over frames), so moving
+the timeline only swaps point arrays; render and preview share this one view.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyvista as pv
+
+from marionette_lang.compiler.ir import Camera, Figure, Scene
+from marionette_lang.preview.colour import linear_to_srgb, to_bytes
+from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
+from marionette_lang.runtime.skinning import pose_points, runs
+
+BACKGROUND = (0.08, 0.08, 0.1)
+GRID_COLOUR = (0.35, 0.35, 0.4)
+STICK_COLOUR = (0.95, 0.85, 0.3)
+POINT_SIZE = 2.0
+LINE_WIDTH = 3.0
+TRACE_COLOUR = (0.35, 0.75, 1.0)
+TRACE_TICK_COLOUR = (0.75, 0.92, 1.0)
+TRACE_WIDTH = 1.0
+TRACE_TICK_SIZE = 3.0
+
+
+@dataclass
+class FigureView:
+    figure: Figure
+    style: str
+    posed: Posed
+    world: np.ndarray  # (F, J, 4, 4) world transforms
+    local: np.ndarray  # (N, 3) cloud points or (2S, 3) stick ends, in their joints' frames
+    owner: np.ndarray  # (N,) joint of each point
+    mesh: pv.PolyData
+    _runs: list[tuple[int, int, int]] = field(init=False, repr=False)
+    _local32: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._runs = runs(self.owner)
+        self._local32 = np.ascontiguousarray(self.local, dtype=np.float32)
+
+    def points_at(self, index: int) -> np.ndarray:
+        return pose_points(self.local, self.owner, self.world[index])
+
+    def pose_mesh(self, index: int) -> None:
+        """Pose the mesh at frame index `index`, writing into its own float32 point buffer
+        (no new VTK array per frame: the renderer only re-uploads the points)."""
+        out = np.asarray(self.mesh.points)
+        m = self.world[index].astype(np.float32)
+        for start, stop, j in self._runs:
+            np.matmul(self._local32[start:stop], m[j, :3, :3].T, out=out[start:stop])
+            out[start:stop] += m[j, :3, 3]
+        self.mesh.GetPoints().Modified()
+
+    def joints_at(self, index: int) -> np.ndarray:
+        """(J, 3) world joint positions at frame index `index`."""
+        return self.world[index, :, :3, 3]
+
+
+def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
+    posed = pose_figure(figure, frames)
+    world = posed.placement @ posed.transforms
+    if style == "cloud":
+        cloud, owner = figure_cloud(figure, posed.skel)
+        local = cloud.local
+        mesh = pv.PolyData(pose_points(local, owner, world[0]).astype(np.float32))
+        mesh.point_data["rgb"] = to_bytes(linear_to_srgb(cloud.colors))  # linear displayColor -> sRGB
+    else:
+        ends, joints = figure_sticks(figure, posed.skel)
+        local = ends.reshape(-1, 3)
+        owner = np.repeat(joints, 2)
+        mesh = pv.PolyData(pose_points(local, owner, world[0]).astype(np.float32))
+        count = len(joints)
+        mesh.lines = np.column_stack([np.full(count, 2), 2 * np.arange(count), 2 * np.arange(count) + 1]).ravel()
+    return FigureView(figure, style, posed, world, local, owner, mesh)
+
+
+def ground_grid(extent: float = 3.0, step: float = 0.5) -> pv.PolyData:
+    ticks = np.arange(-extent, extent + step / 2, step)
+    starts = [(t, -extent, 0.0) for t in ticks] + [(-extent, t, 0.0) for t in ticks]
+    ends = [(t, extent, 0.0) for t in ticks] + [(extent, t, 0.0) for t in ticks]
+    points = np.array(starts + ends)
+    n = len(starts)
+    lines = np.column_stack([np.full(n, 2), np.arange(n), np.arange(n) + n]).ravel()
+    return pv.PolyData(points, lines=lines)
+
+
+class SceneView:
+    """Everything drawn for one scene; `show(frame)` poses it at a scene frame."""
+
+    def __init__(self, plotter: pv.Plotter, scene: Scene, style: str | None = None, camera: str | None = None):
+        self.plotter, self.scene = plotter, scene
+        self.frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
+        self.figures = [_figure_view(f, self.frames, style or f.styles.default) for f in scene.figures]
+        self.camera = next((c for c in scene.cameras if c.name == camera), None) if camera else \
+            (scene.cameras[0] if scene.cameras else None)
+        self.frame = scene.start
+        self._labels: object | None = None
+        self.trace_frames: np.ndarray | None = None
+        plotter.set_background(BACKGROUND)
+        plotter.add_mesh(ground_grid(), color=GRID_COLOUR, line_width=1, name="ground", pickable=False)
+        for view in self.figures:
+            if view.style == "cloud":
+                plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=POINT_SIZE,
+                                 style="points", lighting=False, name=f"{view.figure.name}/cloud")
+            else:
+                plotter.add_mesh(view.mesh, color=STICK_COLOUR, line_width=LINE_WIDTH, lighting=False,
+                                 name=f"{view.figure.name}/sticks")
+        self.apply_camera()
+
+    def index(self, frame: int) -> int:
+        return int(np.clip(frame - self.scene.start, 0, len(self.frames) - 1))
+
+    def show(self, frame: int) -> None:
+        self.frame = int(np.clip(frame, self.scene.start, self.scene.end))
+        i = self.index(self.frame)
+        for view in self.figures:
+            view.pose_mesh(i)
+        if self._labels is not None:
+            self.set_joint_labels(True)
+
+    def set_joint_labels(self, on: bool) -> None:
+        """Joint names at the joints of the current frame (the preview's `n` key)."""
+        self.plotter.remove_actor("joint-labels")
+        self._labels = None
+        if not on:
+            return
+        i = self.index(self.frame)
+        points = np.concatenate([v.joints_at(i) for v in self.figures]) if self.figures else np.zeros((0, 3))
+        names = [p.rsplit("/", 1)[-1] for v in self.figures for p in v.posed.skel.paths]
+        if len(names):
+            self._labels = self.plotter.add_point_labels(points, names, font_size=10, point_size=1,
+                                                         name="joint-labels", shape_opacity=0.3)
+
+    def set_traces(self, frames: Sequence[int] | np.ndarray | None) -> None:
+        """Joint trajectories (thesis figure 16, "keyframe animation with motion traces"): for
+        every joint of every figure, the polyline of its world positions over `frames` (scene
+        frame numbers), with a tick at each frame so the spacing of the inbetweens shows.
+        Drawn under every frame shown until cleared with None."""
+        self.plotter.remove_actor("traces")
+        self.plotter.remove_actor("trace-ticks")
+        self.trace_frames = None
+        if frames is None or len(frames) == 0 or not self.figures:
+            return
+        self.trace_frames = np.asarray(frames, dtype=np.int64)
+        rows = np.array([self.index(int(f)) for f in self.trace_frames])
+        # (T, J, 3) per figure -> one point per joint and frame, joint-major
+        points = np.concatenate([v.world[rows, :, :3, 3].transpose(1, 0, 2).reshape(-1, 3) for v in self.figures])
+        count = len(rows)
+        joints = len(points) // count
+        cells = np.hstack([np.full((joints, 1), count), np.arange(joints * count).reshape(joints, count)])
+        traces = pv.PolyData(points.astype(np.float32), lines=cells.ravel() if count > 1 else None)
+        if count > 1:
+            self.plotter.add_mesh(traces, color=TRACE_COLOUR, line_width=TRACE_WIDTH, lighting=False,
+                                  name="traces", pickable=False)
+        self.plotter.add_mesh(pv.PolyData(points.astype(np.float32)), color=TRACE_TICK_COLOUR, style="points",
+                              point_size=TRACE_TICK_SIZE, lighting=False, name="trace-ticks", pickable=False)
+
+    def apply_camera(self) -> None:
+        eye, target, fov = self.camera_placement()
+        cam = self.plotter.camera
+        cam.position, cam.focal_point, cam.up = eye, target, (0.0, 0.0, 1.0)
+        cam.view_angle = fov
+        if self.camera is not None:
+            cam.clipping_range = (self.camera.near, self.camera.far)
+        else:
+            self.plotter.reset_camera_clipping_range()
+
+    def camera_placement(self) -> tuple[tuple[float, ...], tuple[float, ...], float]:
+        """Eye, target and vertical field of view (degrees) of the scene camera, or a default view."""
+        if self.camera is not None:
+            return self.camera.eye, self.camera.target, fov_degrees(self.camera)
+        joints = np.concatenate([v.world[:, :, :3, 3].reshape(-1, 3) for v in self.figures]) \
+            if self.figures else np.zeros((1, 3))
+        lo, hi = joints.min(0), joints.max(0)
+        centre = (lo + hi) / 2
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 1.0)
+        eye = centre + radius * 2.6 * np.array([0.85, 0.45, 0.3])
+        return tuple(eye.tolist()), tuple(centre.tolist()), 40.0
+
+
+def fov_degrees(camera: Camera) -> float:
+    """The thesis's viewbox: SIZE is the window height at distance NEAR."""
+    return math.degrees(2.0 * math.atan(camera.size / 2.0 / camera.near))
+
+
+def offscreen_plotter(width: int, height: int) -> pv.Plotter:
+    """A plotter that renders into memory, with no display needed.
+
+    On Linux with no X display, VTK is asked for its EGL window straight away (it would
+    otherwise try X first and print a warning before falling back). Multisampling is off:
+    points and lines land on whole pixels, so frames are reproducible across drivers and
+    the 100,000-point cloud renders several times faster on a software rasteriser."""
+    if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+    plotter = pv.Plotter(off_screen=True, window_size=(width, height))
+    plotter.render_window.SetMultiSamples(0)
+    return plotter

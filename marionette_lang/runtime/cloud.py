@@ -1,0 +1,71 @@
+"""The thesis's "cloud person": random points inside an ellipsoid around each segment.
+
+Each point's position along the segment axis, angle about it and distance from it are
+all randomised (thesis chapter 3, the figure-14 method), so no slices show. Radii are
+drawn uniform in distance rather than in area, which packs points toward the axis;
+a `bones` share of the points is drawn much closer still, so light "bones" show through
+darker flesh. Colour grades from bone to flesh with distance from the axis. Normals
+are the ellipsoid's surface normal direction at each point, so the cloud can be lit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+BONE_RADIUS = 0.18  # bone points lie within this share of the local radius
+REACH = 0.5  # the ellipsoid reaches past each segment end by this share of its radius
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """Points in their segments' local frames, with the segment each belongs to."""
+
+    local: np.ndarray  # (N, 3) in the segment frame
+    segment: np.ndarray  # (N,) segment index
+    colors: np.ndarray  # (N, 3) linear RGB in 0..1
+    normals: np.ndarray  # (N, 3) unit, segment frame
+
+
+def ellipsoids(lengths: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre z, half-axis along z and volume of each segment's ellipsoid."""
+    half = lengths / 2 + REACH * radii
+    return lengths / 2, half, 4.0 / 3.0 * np.pi * half * radii * radii
+
+
+def allocate(total: int, volumes: np.ndarray) -> np.ndarray:
+    """Points per segment in proportion to volume, summing exactly to `total` (largest remainder)."""
+    if total == 0 or volumes.sum() <= 0:
+        return np.zeros(len(volumes), dtype=np.int64)
+    share = volumes / volumes.sum() * total
+    counts = np.floor(share).astype(np.int64)
+    order = np.argsort(-(share - counts), kind="stable")
+    counts[order[: total - counts.sum()]] += 1
+    return counts
+
+
+def sample(lengths: np.ndarray, radii: np.ndarray, total: int, seed: int, bones: float,
+           bone_color: np.ndarray, flesh_color: np.ndarray, skip: np.ndarray | None = None) -> Cloud:
+    """`total` points over the segments (those in `skip`, such as the root, get none)."""
+    centre, half, volume = ellipsoids(lengths, radii)
+    if skip is not None:
+        volume = np.where(skip, 0.0, volume)
+    counts = allocate(total, volume)
+    seg = np.repeat(np.arange(len(lengths)), counts)
+    rng = np.random.default_rng(seed)
+    u, angle, v, is_bone = rng.random((4, total))
+    t = 2.0 * u - 1.0  # position along the axis, -1..1 of the half-axis
+    reach = radii[seg] * np.sqrt(1.0 - t * t)  # the ellipsoid's radius at that height
+    frac = np.where(is_bone < bones, BONE_RADIUS * v, v)
+    rho = reach * frac
+    theta = 2.0 * np.pi * angle
+    z = centre[seg] + half[seg] * t
+    local = np.stack([rho * np.cos(theta), rho * np.sin(theta), z], axis=-1)
+    grad = np.stack([local[:, 0] / radii[seg] ** 2, local[:, 1] / radii[seg] ** 2,
+                     (z - centre[seg]) / half[seg] ** 2], axis=-1)
+    norm = np.linalg.norm(grad, axis=-1, keepdims=True)
+    normals = np.where(norm > 1e-12, grad / np.where(norm > 1e-12, norm, 1.0), [0.0, 0.0, 1.0])
+    mix = np.clip(rho / np.maximum(radii[seg], 1e-12), 0.0, 1.0)[:, None]
+    colors = (1.0 - mix) * bone_color + mix * flesh_color
+    return Cloud(local, seg, colors, normals)
