@@ -14,12 +14,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bench import fk, frontend, large_scene
+from bench import cloud, fk, frontend, large_scene, skinning
 from bench.machine import describe
 from bench.timing import Row, fmt_s
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": frontend.run}
+# Issue 2's rows are a, b, c; issue 3's are numbered after it (3a cloud sampling, 3b posing the cloud).
+ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": frontend.run,
+                                     "3a": cloud.run, "3b": skinning.run}
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]

@@ -127,7 +127,8 @@ def run() -> Row:
     details = [
         f"{THESIS} Ours poses this cloud in {fmt_s(per)} a frame.",
         f"Scene: examples/wave.mar, {count} frames, one std.human figure ({skel.size} joints), cloud of "
-        f"{POINTS:,} points in {len(np.unique(owner))} joint runs; compiled to {out.stat().st_size / 1e6:.1f} MB .usdc.",
+        f"{POINTS:,} points in {len(np.unique(owner))} joint runs; compiled to "
+        f"{out.stat().st_size / 1e6:.1f} MB .usdc.",
         f"Agreement: largest difference between pxr's skinned points and ours over all frames {error:.1e} m "
         "(asserted < 1e-5).",
         f"Ours, all {count} frames (pose_figure, then pose_points each frame): median {fmt_s(st.median)} "

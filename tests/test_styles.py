@@ -25,7 +25,7 @@ scene s {
 """
 
 
-def compile_text(tmp_path: Path, text: str, **kw: object):  # noqa: ANN202
+def compile_text(tmp_path: Path, text: str, **kw: object):
     src = tmp_path / "s.mar"
     src.write_text(text)
     diags = Diagnostics()
