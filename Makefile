@@ -25,6 +25,9 @@ demo: $(VENV)/.installed
 	  stem=$$(basename $$f .mar); \
 	  $(BIN)/marionette compile $$f -o out/$$stem.usda || exit $$?; \
 	done
+	@for style in stick cloud; do \
+	  $(BIN)/marionette render examples/wave.mar -o out/wave.$$style.png --frames 22 --style $$style || exit $$?; \
+	done
 
 test: $(VENV)/.installed-test
 	$(BIN)/ruff check marionette_lang tests bench

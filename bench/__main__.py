@@ -1,7 +1,7 @@
 """`python -m bench` (`make bench`): run every row, print the table, write bench/RESULTS.md.
 
 Each row times a subject and its baseline in this same run, round after round, and
-compares their medians; the targets are issue 2's acceptance line. The machine this
+compares their medians; the targets are the issues' acceptance lines. The machine this
 runs on is usually small and shared, so the absolute times move from run to run and
 only the ratios are claims.
 """
@@ -14,14 +14,15 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bench import cloud, fk, frontend, large_scene, skinning
+from bench import cloud, fk, frontend, large_scene, render_fps, skinning
 from bench.machine import describe
 from bench.timing import Row, fmt_s
 
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
-# Issue 2's rows are a, b, c; issue 3's are numbered after it (3a cloud sampling, 3b posing the cloud).
+# Issue 2's rows are a, b, c; issue 3's are numbered after it (3a cloud sampling, 3b posing the
+# cloud, 3c offscreen render).
 ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": frontend.run,
-                                     "3a": cloud.run, "3b": skinning.run}
+                                     "3a": cloud.run, "3b": skinning.run, "3c": render_fps.run}
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]
@@ -49,7 +50,7 @@ def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
         "Written by `make bench` (`python -m bench`); do not edit by hand. Each row times its subject",
         "against a baseline measured in the same run, alternating the two round after round, and",
         "compares medians. The machine is small and shared with other work, so absolute times move",
-        "between runs: the ratios are what the targets (issue 2's acceptance line) judge.",
+        "between runs: the ratios are what the targets (the issues' acceptance lines) judge.",
         "",
         "## Machine",
         "",
@@ -80,7 +81,10 @@ def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
         "  `bench/frontend.py` for the generators and `bench/fk.py` for the kinematics input.",
         "- Each baseline's output is checked against the subject's: (a) the floor's file against the",
         "  compiler's, (b) world transforms to 1e-12, (c) the project's parse trees and positions",
-        "  against lark's own `propagate_positions=True`.",
+        "  against lark's own `propagate_positions=True`, (3a) the sampler's positions along the axes",
+        "  against the floor's draws, (3b) pxr's skinned points against ours to 1e-5 m at every frame.",
+        "- Row (3a) has no target in issue 3: its ratio is reported, not judged. Rows (3a) and (3b) are",
+        "  in `bench/cloud.py` and `bench/skinning.py`.",
         "",
     ]
     return "\n".join(lines)
@@ -89,7 +93,7 @@ def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
     parser.add_argument("rows", nargs="*", metavar="ROW",
-                        help="rows to run (a, b, c); default all, and only a full run writes RESULTS.md")
+                        help=f"rows to run ({', '.join(ROWS)}); default all, and only a full run writes RESULTS.md")
     args = parser.parse_args(argv)
     unknown = [r for r in args.rows if r not in ROWS]
     if unknown:

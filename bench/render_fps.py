@@ -1,4 +1,4 @@
-"""Issue 3 row (c): offscreen render frames per second at 640x480 for a 100,000-point cloud.
+"""Row (3c), issue 3 row (c): offscreen render frames per second at 640x480 for a 100,000-point cloud.
 
 Subject: `marionette render`'s own path, frame by frame, as `preview/render.py` runs it: one
 `SceneView` (ground grid and the cloud figure) on `offscreen_plotter(640, 480)`, and per frame
@@ -189,7 +189,7 @@ def run() -> Row:
         "For scale, the thesis (1983): stick figures took about one second for two frames, and the cloud "
         "person one to two minutes a frame.",
     ]
-    return Row("c", f"offscreen render, {POINTS:,}-point cloud at {WIDTH}x{HEIGHT}",
+    return Row("3c", f"offscreen render, {POINTS:,}-point cloud at {WIDTH}x{HEIGHT}",
                "render path (pose + show + render + read back)", "PyVista static points (render + read back)",
                subject_t, floor_t, "render / floor", ratio, f"<= {MAX_RATIO}x and >= {MIN_FPS:.0f} fps",
                passed, details)

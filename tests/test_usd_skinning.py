@@ -535,3 +535,38 @@ def test_examples_keep_small_clouds(example: Example) -> None:
     """The examples say `style cloud { points ... }`, so these tests stay fast."""
     for rt in example.figures.values():
         assert 0 < rt.figure.styles.cloud.points <= 5000
+
+
+EMPTY = """class stub {
+  segment a parent root length 0cm radius 0cm
+}
+class rod {
+  segment a parent root length 50cm radius 0cm
+}
+scene e {
+  frames 0..3
+  figure f : stub { style cloud { points 0 } }
+  figure g : stub { style cloud { points 10 } }
+  figure h : rod { }
+}
+"""
+
+
+@pytest.mark.parametrize("bake", [False, True])
+def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
+    """No volume (so no cloud, whatever `points` says) and no length (so no sticks): empty,
+    valid prims with UsdGeom's empty extent."""
+    src = tmp_path / "e.mar"
+    src.write_text(EMPTY, encoding="utf-8")
+    out = tmp_path / "e.usda"
+    assert cli_main(["compile", str(src), "-o", str(out), *(["--bake"] if bake else [])]) == 0
+    errors, warnings = _validation_report(out)
+    assert not errors and not warnings, errors + warnings
+    stage = Usd.Stage.Open(str(out))
+    for name, clouds, sticks in (("f", 0, 0), ("g", 0, 0), ("h", 0, 1)):
+        cloud = UsdGeom.Points(stage.GetPrimAtPath(f"/e/{name}/Cloud"))
+        curves = UsdGeom.BasisCurves(stage.GetPrimAtPath(f"/e/{name}/Sticks"))
+        assert len(cloud.GetPointsAttr().Get(1.0)) == clouds
+        assert len(curves.GetCurveVertexCountsAttr().Get()) == sticks
+        want = UsdGeom.PointBased.ComputeExtent(cloud.GetPointsAttr().Get())
+        assert np.array_equal(np.array(cloud.GetExtentAttr().Get(1.0)), np.array(want))

@@ -51,6 +51,15 @@ def encode_pixels(rgb: np.ndarray, fmt: Format) -> np.ndarray:
     return np.ascontiguousarray(rgb, dtype=np.uint8)
 
 
+def _file_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _file_mode()
+
+
 class ImageWriteError(Exception):
     """OpenImageIO or the file system refused to write an image; the message says why."""
 
@@ -88,6 +97,7 @@ def write_image(path: str | Path, rgb: np.ndarray, metadata: dict[str, object] |
             ok, message = False, out.geterror()
         if not ok:
             raise ImageWriteError(message or "the writer failed")
+        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; an image is an ordinary file
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):

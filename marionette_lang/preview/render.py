@@ -100,7 +100,8 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
     path = Path(text)
     ok = True
     if image_format(path) is None:
-        diags.error("E062", f"cannot write `{text}`: unsupported image extension `{path.suffix or '(none)'}`",
+        suffix = path.suffix if "#" not in path.suffix else ""
+        diags.error("E062", f"cannot write `{text}`: unsupported image extension `{suffix or '(none)'}`",
                     None, "write " + ", ".join(sorted(FORMATS)))
         ok = False
     runs = _HASHES.findall(path.name)
@@ -167,13 +168,15 @@ def plan(args: argparse.Namespace, diags: Diagnostics) -> Plan | None:
     """Check everything the command line asks for; None (with errors in `diags`) if anything is wrong."""
     from marionette_lang.cli import load_scene
 
+    # The compile gets the bag first (it judges its own success by the bag's errors); the
+    # command line's problems follow, so one run reports them all.
+    scene = load_scene(args, diags)
     size = parse_size(args.size, diags)
     sheet: int | None = args.sheet
     if sheet is not None and sheet <= 0:
         diags.error("E066", f"--sheet {sheet}: a contact sheet needs at least one frame", None,
                     "for example --sheet 12")
     output = parse_output(args.output, diags, sheet is not None)
-    scene = load_scene(args, diags)
     if scene is None:
         return None
     span = parse_frames(args.frames, scene, diags)

@@ -54,18 +54,28 @@ def sample(lengths: np.ndarray, radii: np.ndarray, total: int, seed: int, bones:
     counts = allocate(total, volume)
     seg = np.repeat(np.arange(len(lengths)), counts)
     rng = np.random.default_rng(seed)
-    u, angle, v, is_bone = rng.random((4, total))
+    u, angle, v, is_bone = rng.random((4, len(seg)))  # `total`, or none when no segment has volume
     t = 2.0 * u - 1.0  # position along the axis, -1..1 of the half-axis
-    reach = radii[seg] * np.sqrt(1.0 - t * t)  # the ellipsoid's radius at that height
+    r = radii[seg]
+    reach = r * np.sqrt(1.0 - t * t)  # the ellipsoid's radius at that height
     frac = np.where(is_bone < bones, BONE_RADIUS * v, v)
     rho = reach * frac
     theta = 2.0 * np.pi * angle
-    z = centre[seg] + half[seg] * t
-    local = np.stack([rho * np.cos(theta), rho * np.sin(theta), z], axis=-1)
-    grad = np.stack([local[:, 0] / radii[seg] ** 2, local[:, 1] / radii[seg] ** 2,
-                     (z - centre[seg]) / half[seg] ** 2], axis=-1)
-    norm = np.linalg.norm(grad, axis=-1, keepdims=True)
-    normals = np.where(norm > 1e-12, grad / np.where(norm > 1e-12, norm, 1.0), [0.0, 0.0, 1.0])
-    mix = np.clip(rho / np.maximum(radii[seg], 1e-12), 0.0, 1.0)[:, None]
-    colors = (1.0 - mix) * bone_color + mix * flesh_color
+    x, y = rho * np.cos(theta), rho * np.sin(theta)
+    dz = half[seg] * t  # height above the ellipsoid's centre
+    local = np.empty((len(seg), 3))
+    local[:, 0], local[:, 1], local[:, 2] = x, y, centre[seg] + dz
+    # Normals: the gradient (x / r^2, y / r^2, dz / h^2) of the ellipsoid's equation, normalised;
+    # worked column by column, which is several times faster than on (N, 3) stacks.
+    inv_r2 = 1.0 / (r * r)
+    gx, gy, gz = x * inv_r2, y * inv_r2, dz / half[seg] ** 2
+    norm = np.sqrt(gx * gx + gy * gy + gz * gz)
+    flat = norm <= 1e-12  # the centre itself: any direction will do
+    inv = 1.0 / np.where(flat, 1.0, norm)
+    normals = np.empty_like(local)
+    normals[:, 0], normals[:, 1], normals[:, 2] = gx * inv, gy * inv, gz * inv
+    if flat.any():
+        normals[flat] = (0.0, 0.0, 1.0)
+    mix = np.clip(rho / np.maximum(r, 1e-12), 0.0, 1.0)[:, None]
+    colors = bone_color + mix * (flesh_color - bone_color)
     return Cloud(local, seg, colors, normals)

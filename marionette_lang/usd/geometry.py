@@ -117,8 +117,9 @@ def _attr(prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: ob
 
 def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
     """The bounds of `points` padded by half the width, as UsdGeom computes a points extent."""
-    if len(points) == 0:
-        return Vt.Vec3fArray.FromNumpy(np.zeros((2, 3), dtype=np.float32))
+    if len(points) == 0:  # an empty range, as UsdGeom computes it for no points
+        big = np.finfo(np.float32).max
+        return Vt.Vec3fArray.FromNumpy(np.array([[big] * 3, [-big] * 3], dtype=np.float32))
     pad = width / 2
     box = np.stack([points.min(axis=0) - pad, points.max(axis=0) + pad])
     return Vt.Vec3fArray.FromNumpy(_f32(box))
@@ -190,10 +191,6 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
             set_sample(extent.path, t, _extent(posed, STICK_WIDTH))
     else:
         _bind(sticks, skeleton, geo.stick_joint)
-
-
-def scene_geometry(scene: Scene, skels: list[Skeleton]) -> list[FigureGeometry]:
-    return [figure_geometry(f, s) for f, s in zip(scene.figures, skels, strict=True)]
 
 
 def posed_transforms(figure: Figure, frames: np.ndarray) -> np.ndarray:
