@@ -25,8 +25,8 @@ from bench.timing import Row, Timing, fmt_s, work_dir
 
 WIDTH, HEIGHT = 640, 480
 POINTS = 100_000
-FRAMES_PER_BATCH = 30
-BATCHES = 7
+FRAMES_PER_BATCH = 6
+BATCHES = 30
 MIN_FPS = 15.0
 MAX_RATIO = 1.5
 
@@ -150,9 +150,9 @@ def run() -> Row:
 
     # Not timed in the row: the rest of a frame's work in `marionette render`.
     pose_s = []
-    for i in range(FRAMES_PER_BATCH):
+    for frame in frames:
         start = time.perf_counter()
-        view.show(frames[i])
+        view.show(frame)
         pose_s.append(time.perf_counter() - start)
     pixels = np.asarray(first)[:, :, :3]
     out = work_dir("render")
@@ -170,16 +170,18 @@ def run() -> Row:
     fps = 1.0 / subject_t.median
     ratio = subject_t.median / floor_t.median
     passed = fps >= MIN_FPS and ratio <= MAX_RATIO
-    per = ", ".join(f"{1 / s:.1f}" for s in subject_s)
-    per_floor = ", ".join(f"{1 / s:.1f}" for s in floor_s)
+    def spread(samples: list[float]) -> str:
+        q1, q3 = np.percentile(samples, [25, 75])
+        return f"quartiles {1 / q3:.1f}..{1 / q1:.1f} frames/s, slowest {1 / max(samples):.1f}"
+
     details = [
         f"Scene: one std.human figure (female_50) drawn as a cloud of {POINTS:,} points, 60 frames of a "
         f"three-key script, the ground grid, a `from ... look at` camera; {WIDTH}x{HEIGHT}, multisampling off "
         "(as `marionette render` renders), VTK's EGL window with no display.",
         f"Render path (show + render + screenshot): median {fmt_s(subject_t.median)} a frame, "
-        f"{fps:.1f} frames/s; batches of {FRAMES_PER_BATCH} frames: {per} frames/s.",
+        f"{fps:.1f} frames/s over {BATCHES} batches of {FRAMES_PER_BATCH} frames ({spread(subject_s)}).",
         f"Floor (static points, render + screenshot): median {fmt_s(floor_t.median)} a frame, "
-        f"{1 / floor_t.median:.1f} frames/s; batches: {per_floor} frames/s.",
+        f"{1 / floor_t.median:.1f} frames/s ({spread(floor_s)}); the two alternate batch by batch.",
         f"Posing alone (`show`: 100,000 points into the mesh's float32 buffer): median "
         f"{fmt_s(float(np.median(pose_s)))} a frame.",
         "Writing one 640x480 frame (`write_image`: encode, temporary file, rename), not in the timed path: "

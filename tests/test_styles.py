@@ -71,3 +71,19 @@ def test_the_point_cap_is_configurable(tmp_path: Path) -> None:
     assert program is None
     assert [d.code for d in diags.errors] == ["E071"]
     assert "cap of 1000" in diags.errors[0].message
+
+
+def test_usd_cameras_carry_the_viewbox(tmp_path: Path) -> None:
+    import math
+
+    from pxr import Gf, Usd, UsdGeom
+
+    from marionette_lang.cli import main
+
+    src = tmp_path / "s.mar"
+    src.write_text(SOURCE)
+    assert main(["compile", str(src)]) == 0
+    stage = Usd.Stage.Open(str(tmp_path / "s.usda"))
+    cam = UsdGeom.Camera(stage.GetPrimAtPath("/s/k")).GetCamera(Usd.TimeCode.Default())
+    assert cam.GetFieldOfView(Gf.Camera.FOVVertical) == pytest.approx(math.degrees(2 * math.atan(2 / 2 / 1)))
+    assert (cam.clippingRange.min, cam.clippingRange.max) == (1.0, 100.0)

@@ -19,6 +19,7 @@ from marionette_lang.compiler.ir import Camera, Figure, Scene
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.usd.arrays import FigureArrays, figure_arrays
 
+CAMERA_FOCAL_LENGTH = 50.0  # any value works: only aperture / focal length matters
 FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 _counter = itertools.count()
 
@@ -97,6 +98,13 @@ def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
     prim = Sdf.PrimSpec(parent, camera.name, Sdf.SpecifierDef, "Camera")
     _xform(prim, look_at(camera.eye, camera.target))
     _attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
+    # The thesis's viewbox: clipping at NEAR and FAR, a window SIZE high at distance NEAR. USD
+    # gives the field of view as aperture / focal length; the aspect is the 4:3 of the renders.
+    vertical = CAMERA_FOCAL_LENGTH * camera.size / camera.near
+    _attr(prim, "focalLength", Sdf.ValueTypeNames.Float, CAMERA_FOCAL_LENGTH)
+    _attr(prim, "verticalAperture", Sdf.ValueTypeNames.Float, vertical)
+    _attr(prim, "horizontalAperture", Sdf.ValueTypeNames.Float, vertical * 4.0 / 3.0)
+    _attr(prim, "clippingRange", Sdf.ValueTypeNames.Float2, Gf.Vec2f(camera.near, camera.far))
 
 
 def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:
