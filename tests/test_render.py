@@ -307,6 +307,20 @@ def test_a_frame_that_cannot_be_written_stops_the_run_cleanly(tmp_path: Path,
     assert (tmp_path / "f.2.png").is_dir()
 
 
+def test_empty_clouds_and_empty_scenes_render(tmp_path: Path) -> None:
+    src = tmp_path / "s.mar"
+    src.write_text(STYLE_SCENE.format(options="points 0"), encoding="utf-8")
+    assert render(str(src), "-o", str(tmp_path / "cloud.#.png"), "--size", "40x30", "--style", "cloud") == 0
+    assert render(str(src), "-o", str(tmp_path / "traced.png"), "--size", "40x30", "--style", "cloud",
+                  "--frames", "1", "--traces") == 0
+    empty = tmp_path / "empty.mar"
+    empty.write_text("marionette 1\nscene s { frames 0..2 }\n", encoding="utf-8")
+    assert render(str(empty), "-o", str(tmp_path / "empty.png"), "--size", "40x30", "--sheet", "2") == 0
+    assert leftovers(tmp_path) == ["cloud.0.png", "cloud.1.png", "cloud.2.png", "empty.mar", "empty.png", "s.mar",
+                                   "traced.png"]
+    assert figure_mask(read(tmp_path / "cloud.1.png")[0]).sum() == 0
+
+
 def test_a_bad_style_choice_is_usage(tmp_path: Path) -> None:
     assert render_reach(tmp_path / "f.png", "--style", "blob") == 2
 

@@ -289,7 +289,8 @@ def execute(p: Plan) -> int:
     size = f"{p.width}x{p.height}"
     if p.sheet is not None:
         sw, sh = p.sheet_size
-        what = (f"wrote {p.output.path} (scene {p.scene.name}: contact sheet of {len(p.frames)} frames, "
+        tiles = f"{len(p.frames)} frame{'s' * (len(p.frames) != 1)}"
+        what = (f"wrote {p.output.path} (scene {p.scene.name}: contact sheet of {tiles}, "
                 f"{p.columns}x{p.rows} tiles of {size}, {sw}x{sh})")
     elif len(written) == 1:
         what = f"wrote {written[0]} (scene {p.scene.name}: frame {p.frames[0]}, {size})"

@@ -53,6 +53,8 @@ class FigureView:
     def pose_mesh(self, index: int) -> None:
         """Pose the mesh at frame index `index`, writing into its own float32 point buffer
         (no new VTK array per frame: the renderer only re-uploads the points)."""
+        if not self._runs:  # an empty figure (`points 0`): nothing to pose
+            return
         out = np.asarray(self.mesh.points)
         m = self.world[index].astype(np.float32)
         for start, stop, j in self._runs:
@@ -72,7 +74,8 @@ def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
         cloud, owner = figure_cloud(figure, posed.skel)
         local = cloud.local
         mesh = pv.PolyData(pose_points(local, owner, world[0]).astype(np.float32))
-        mesh.point_data["rgb"] = to_bytes(linear_to_srgb(cloud.colors))  # linear displayColor -> sRGB
+        if len(local):  # VTK takes no empty arrays
+            mesh.point_data["rgb"] = to_bytes(linear_to_srgb(cloud.colors))  # linear displayColor -> sRGB
     else:
         ends, joints = figure_sticks(figure, posed.skel)
         local = ends.reshape(-1, 3)
@@ -108,6 +111,8 @@ class SceneView:
         plotter.set_background(BACKGROUND)
         plotter.add_mesh(ground_grid(), color=GRID_COLOUR, line_width=1, name="ground", pickable=False)
         for view in self.figures:
+            if view.mesh.n_points == 0:
+                continue
             if view.style == "cloud":
                 plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=POINT_SIZE,
                                  style="points", lighting=False, name=f"{view.figure.name}/cloud")
