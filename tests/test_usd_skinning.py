@@ -480,10 +480,15 @@ def test_colours_grade_from_bone_near_the_axis_to_flesh(styled: tuple[Path, Scen
     bone, flesh = np.array(style.bone), np.array(style.flesh)
     local, _, owner, joints = _segment_frames(path, "a")
     segs = {s.name: s for s in scene.figures[0].body.segments}
-    radius = np.array([segs[joints[j].rsplit("/", 1)[-1]].radius for j in owner])
+    owned = [segs[joints[j].rsplit("/", 1)[-1]] for j in owner]
+    radius = np.array([s.radius for s in owned])
+    centre = np.array([s.length / 2 for s in owned])
+    half = np.array([s.length / 2 + 0.5 * s.radius for s in owned])
+    # The ellipsoid's radius at each point's height along the axis.
+    reach = radius * np.sqrt(np.clip(1 - ((local[:, 2] - centre) / half) ** 2, 0, 1))
     stage = Usd.Stage.Open(str(path))
     colors = vec3(UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/s/a/Cloud")).GetPrimvar("displayColor").Get())
-    mix = np.hypot(local[:, 0], local[:, 1]) / radius  # 0 on the axis, 1 at the widest
+    mix = np.hypot(local[:, 0], local[:, 1]) / reach  # 0 on the axis, 1 on the ellipsoid
     assert np.all((mix >= 0) & (mix <= 1 + 1e-5))
     want = (1 - mix)[:, None] * bone + mix[:, None] * flesh
     assert np.abs(colors - want).max() < 1e-4

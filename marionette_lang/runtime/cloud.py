@@ -76,6 +76,6 @@ def sample(lengths: np.ndarray, radii: np.ndarray, total: int, seed: int, bones:
     normals[:, 0], normals[:, 1], normals[:, 2] = gx * inv, gy * inv, gz * inv
     if flat.any():
         normals[flat] = (0.0, 0.0, 1.0)
-    mix = np.clip(rho / np.maximum(r, 1e-12), 0.0, 1.0)[:, None]
+    mix = frac[:, None]  # the share of the local radius: bone points light, the outer flesh dark
     colors = bone_color + mix * (flesh_color - bone_color)
     return Cloud(local, seg, colors, normals)
