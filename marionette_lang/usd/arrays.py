@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from marionette_lang.compiler.ir import Figure
-from marionette_lang.runtime.fk import joint_angles, local_transforms
+from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.rotations import continuous, euler_quaternions
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
@@ -27,18 +27,6 @@ def rest_local(figure: Figure, skel: Skeleton) -> np.ndarray:
     rest = np.array([[s.rest for s in figure.body.segments]])
     root = np.array([figure.body.root_at])
     return local_transforms(skel, joint_angles(skel, rest), root)[0]
-
-
-def bind_transforms(skel: Skeleton, rest: np.ndarray) -> np.ndarray:
-    """(J, 4, 4) rest locals -> skeleton space, by 4x4 products joint after joint.
-
-    `world_transforms` gives the same up to rounding (~1e-17), but sums in another order;
-    this order is the one `.usda` output has always had, so files stay byte-identical."""
-    world = np.empty_like(rest)
-    world[0] = rest[0]
-    for j in range(1, skel.size):
-        world[j] = world[skel.parents[j]] @ rest[j]
-    return world
 
 
 def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:
@@ -75,6 +63,6 @@ def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
         rotations[:, first:last] = quats[:, seg:seg + last - first]
     rotations += np.float32(0)
     rest = rest_local(figure, skel)
-    bind = bind_transforms(skel, rest)
+    bind = world_transforms(skel, rest[None])[0]
     return FigureArrays(skel, rest + 0.0, bind + 0.0, translations, rotations,
                         np.ones((size, 3), dtype=np.float16))
