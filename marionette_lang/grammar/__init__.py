@@ -177,6 +177,10 @@ def _tree_builder(rule: Rule) -> Callable[[list], Tree]:
     return build
 
 
+class _UnsupportedGrammar(Exception):
+    """The grammar uses a lark feature `_tree_builder` does not reproduce."""
+
+
 class _PositionedLark(Lark):
     """A LALR parser building its trees with `_tree_builder`."""
 
@@ -184,7 +188,7 @@ class _PositionedLark(Lark):
         super()._prepare_callbacks()
         rules = [key for key in self._callbacks if isinstance(key, Rule)]
         if any(r.alias or r.options.expand1 or r.options.template_source for r in rules):
-            raise NotImplementedError("_tree_builder handles neither aliases, `?rule`s nor templates")
+            raise _UnsupportedGrammar("_tree_builder handles neither aliases, `?rule`s nor templates")
         for rule in rules:
             self._callbacks[rule] = _tree_builder(rule)
 
@@ -202,8 +206,8 @@ def parser() -> Lark:
         probe = fast.parse(_PROBE)
         if isinstance(probe, _Tree) and probe.children[0].meta.end_line == 3:
             return fast
-    except (AttributeError, TypeError, NotImplementedError):
-        pass
+    except (AttributeError, TypeError, _UnsupportedGrammar):
+        pass  # lark's internals changed: fall back to the plain parser below
     return reference_parser()
 
 
