@@ -66,6 +66,31 @@ def test_hash_inside_a_string_is_not_a_comment() -> None:
     assert str(parsed.tree.children[0].children[0]) == '"colour#7a4b3a.mar"'
 
 
+def _shape(tree: object) -> object:
+    """A tree as nested tuples of rule names, token texts and positions."""
+    from lark import Token, Tree
+
+    if isinstance(tree, Token):
+        return (tree.type, str(tree), tree.line, tree.column)
+    assert isinstance(tree, Tree)
+    meta = tree.meta
+    where = None if getattr(meta, "empty", True) else (meta.line, meta.column, meta.end_line, meta.end_column)
+    return (str(tree.data), where, tuple(_shape(c) for c in tree.children))
+
+
+SOURCES = [*VALID, *sorted((FIXTURES.parent.parent.parent / "examples").glob("*.mar")),
+           FIXTURES.parent.parent.parent / "marionette_lang" / "std" / "human.mar"]
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: p.stem)
+def test_fast_tree_builder_equals_lark_propagate_positions(path: Path) -> None:
+    """The front end builds trees itself for speed; lark's own option is the judge."""
+    from marionette_lang.grammar import parser, reference_parser
+
+    text = path.read_text(encoding="utf-8")
+    assert _shape(parser().parse(text)) == _shape(reference_parser().parse(text))
+
+
 if __name__ == "__main__":  # regenerate the .tree files
     for fixture in VALID:
         fixture.with_suffix(".tree").write_text(_tree(fixture), encoding="utf-8")
