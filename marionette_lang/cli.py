@@ -17,6 +17,7 @@ from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.ir import Scene
 from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.styles import max_points_from_env
+from marionette_lang.outputs import writable_folder
 
 OK, INPUT_ERROR, USAGE, INTERNAL = 0, 1, 2, 3
 
@@ -97,12 +98,10 @@ def _output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
         diags.error("E060", f"cannot write `{out}`: unsupported extension `{out.suffix or '(none)'}`", None,
                     "write .usda (text), .usdc or .usd (binary crate)")
         return None
-    folder = out.parent if str(out.parent) else Path(".")
-    if not folder.is_dir():
-        diags.error("E061", f"cannot write `{out}`: folder `{folder}` does not exist", None,
-                    "create the folder first")
+    if out.is_dir():
+        diags.error("E061", f"cannot write `{out}`: it is a folder", None, "name a .usda, .usdc or .usd file")
         return None
-    return out
+    return out if writable_folder(out, str(out), diags) else None
 
 
 def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:

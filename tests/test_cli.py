@@ -88,3 +88,11 @@ def test_warnings_do_not_fail_the_compile(tmp_path: Path, capsys: pytest.Capture
     assert main(["compile", str(src)]) == 0
     err = capsys.readouterr().err
     assert f"{src}:2:36: warning[W001]" in err
+
+
+@pytest.mark.parametrize("out", ["/proc/w.usda", "README.md/w.usda"])
+def test_unwritable_outputs_fail_before_any_work(out: str, capsys: pytest.CaptureFixture[str]) -> None:
+    # /proc refuses new files even to root; a file where a folder should be refuses them too.
+    assert main(["compile", str(WAVE), "-o", str(ROOT / out) if not out.startswith("/") else out]) == 1
+    err = capsys.readouterr().err
+    assert "error[E061]" in err and "Traceback" not in err

@@ -81,7 +81,18 @@ def quantity(text: str, span: Span, want: str, diags: Diagnostics) -> float | No
         diags.error("E021", f"`{text}` is {_a(kind)}, but {_a(want)} is expected here", span,
                     f"write {_a(want)}, for example `{EXAMPLES[want]}`")
         return None
-    return float(number) * factor
+    value = float(number) * factor
+    if abs(value) > MAGNITUDE.get(kind, math.inf):
+        # USD stores positions as float32 (up to 3.4e38): beyond these bounds a figure would be
+        # written as infinities, or lose all precision long before that.
+        diags.error("E024", f"`{text}` is out of range", span,
+                    f"{_a(kind)} lies within +/-{MAGNITUDE[kind]:g} {BASE[kind]}")
+        return None
+    return value
+
+
+MAGNITUDE = {LENGTH: 1e6, ANGLE: 1e6}  # metres (1000 km) and radians
+BASE = {LENGTH: "m", ANGLE: "rad"}
 
 
 def _default_unit(kind: str) -> str:

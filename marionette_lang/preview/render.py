@@ -13,7 +13,6 @@ import argparse
 import math
 import re
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from marionette_lang import __version__
 from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.ir import Scene
 from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.outputs import writable_folder
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
 OK, INPUT_ERROR = 0, 1
@@ -113,17 +113,7 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
         diags.error("E063", f"`{text}`: a contact sheet is one image, so its name takes no `#`", None,
                     "for example -o out/sheet.png")
         ok = False
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        diags.error("E061", f"cannot write `{text}`: folder `{folder}` does not exist", None,
-                    "create the folder first")
-        return None
-    try:
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".marionette-probe-"):
-            pass
-    except OSError as exc:
-        diags.error("E061", f"cannot write `{text}`: folder `{folder}` is not writable ({exc.strerror or exc})",
-                    None, "pick a folder you can write to")
+    if not writable_folder(path, text, diags):
         return None
     if not runs and path.is_dir():
         diags.error("E061", f"cannot write `{text}`: it is a folder", None, "name an image file inside it")
