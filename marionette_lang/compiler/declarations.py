@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from lark import Tree
 
 from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.compiler.repeats import check_repeats
 from marionette_lang.compiler.syntax import first_token, head_span
 from marionette_lang.grammar import ParsedFile
 
@@ -46,6 +47,7 @@ class Table:
 def collect(files: list[ParsedFile], diags: Diagnostics) -> Table:
     table = Table()
     for parsed in files:
+        check_repeats(parsed, diags)
         scenes: list[str] = []
         for item in parsed.tree.children:
             if not isinstance(item, Tree) or item.data not in KIND_OF:
