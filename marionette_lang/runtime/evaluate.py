@@ -30,10 +30,14 @@ def pose_figure(figure: Figure, frames: np.ndarray) -> Posed:
     skel = skeleton(figure.body)
     seg_angles, root_at = sample_figure(figure, frames)
     world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at))
-    rest = np.array([[s.rest for s in figure.body.segments]])
-    rest_local = local_transforms(skel, joint_angles(skel, rest), np.array([figure.body.root_at]))
-    bind = world_transforms(skel, rest_local)[0]
+    bind = world_transforms(skel, rest_local(figure, skel)[None])[0]
     return Posed(skel, placement_matrix(figure.at, figure.facing), world, bind)
+
+
+def rest_local(figure: Figure, skel: Skeleton) -> np.ndarray:
+    """(J, 4, 4) local transforms of the rest pose: USD's restTransforms, and the bind pose's parts."""
+    rest = np.array([[s.rest for s in figure.body.segments]])
+    return local_transforms(skel, joint_angles(skel, rest), np.array([figure.body.root_at]))[0]
 
 
 def joint_of_segment(skel: Skeleton) -> np.ndarray:

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from marionette_lang.compiler.ir import Figure
-from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
+from marionette_lang.runtime.evaluate import rest_local
+from marionette_lang.runtime.fk import world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.rotations import continuous, euler_quaternions
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
@@ -21,12 +22,6 @@ class FigureArrays:
     translations: np.ndarray  # (F, J, 3) float32
     rotations: np.ndarray  # (F, J, 4) float32, x y z w
     scales: np.ndarray  # (J, 3) float16, every frame the same
-
-
-def rest_local(figure: Figure, skel: Skeleton) -> np.ndarray:
-    rest = np.array([[s.rest for s in figure.body.segments]])
-    root = np.array([figure.body.root_at])
-    return local_transforms(skel, joint_angles(skel, rest), root)[0]
 
 
 def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:

@@ -163,13 +163,8 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
     extent = _attr(cloud, "extent", T.Float3Array, _extent(cloud_bind, CLOUD_WIDTH))
     if baked:
         assert times is not None
-        set_sample = layer.SetTimeSample
-        for t, m in zip(times, transforms, strict=True):
-            posed = pose_points(geo.cloud_local, geo.cloud_joint, m)
-            set_sample(points.path, t, Vt.Vec3fArray.FromNumpy(_f32(posed)))
-            set_sample(normals.path, t, Vt.Vec3fArray.FromNumpy(
-                _f32(pose_vectors(geo.cloud_normals, geo.cloud_joint, m))))
-            set_sample(extent.path, t, _extent(posed, CLOUD_WIDTH))
+        _bake(layer, points.path, extent.path, geo.cloud_local, geo.cloud_joint, CLOUD_WIDTH, transforms, times,
+              (normals.path, geo.cloud_normals))
     else:
         _bind(cloud, skeleton, geo.cloud_joint)
 
@@ -184,13 +179,22 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
     extent = _attr(sticks, "extent", T.Float3Array, _extent(stick_bind, STICK_WIDTH))
     if baked:
         assert times is not None
-        set_sample = layer.SetTimeSample
-        for t, m in zip(times, transforms, strict=True):
-            posed = pose_points(geo.stick_local, geo.stick_joint, m)
-            set_sample(points.path, t, Vt.Vec3fArray.FromNumpy(_f32(posed)))
-            set_sample(extent.path, t, _extent(posed, STICK_WIDTH))
+        _bake(layer, points.path, extent.path, geo.stick_local, geo.stick_joint, STICK_WIDTH, transforms, times)
     else:
         _bind(sticks, skeleton, geo.stick_joint)
+
+
+def _bake(layer: Sdf.Layer, points: Sdf.Path, extent: Sdf.Path, local: np.ndarray, joints: np.ndarray,
+          width: float, transforms: np.ndarray, times: list[float],
+          normals: tuple[Sdf.Path, np.ndarray] | None = None) -> None:
+    """Posed points (and normals) and their extent at every time: `--bake`'s per-frame samples."""
+    set_sample = layer.SetTimeSample
+    for t, m in zip(times, transforms, strict=True):
+        posed = pose_points(local, joints, m)
+        set_sample(points, t, Vt.Vec3fArray.FromNumpy(_f32(posed)))
+        if normals is not None:
+            set_sample(normals[0], t, Vt.Vec3fArray.FromNumpy(_f32(pose_vectors(normals[1], joints, m))))
+        set_sample(extent, t, _extent(posed, width))
 
 
 def posed_transforms(figure: Figure, frames: np.ndarray) -> np.ndarray:
