@@ -4,13 +4,20 @@ Each row times a subject and its baseline in this same run, round after round, a
 compares their medians; the targets are the issues' acceptance lines. The machine this
 runs on is usually small and shared, so the absolute times move from run to run and
 only the ratios are claims.
+
+Each row runs in a fresh interpreter of its own (`--one`), as each `marionette` command
+does: what an earlier row left behind (its heap, which the garbage collector walks; a
+renderer's threads; warm caches) is no part of the next row's figures.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import pickle
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -81,8 +88,10 @@ def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
     lines += [
         "## Method",
         "",
-        "- Wall-clock time (`time.perf_counter`); the garbage collector stays on, as in real use. Garbage",
-        "  is collected before each run of rows (a) and (c), and before each batch of (b)'s short runs.",
+        "- Each row runs in a fresh interpreter of its own, as each `marionette` command does.",
+        "- Wall-clock time (`time.perf_counter`); the garbage collector is left as the code under test",
+        "  leaves it (`compile_path` pauses it while it runs, `compiler/collector.py`). Garbage is",
+        "  collected before each run of rows (a) and (c), and before each batch of (b)'s short runs.",
         "  One untimed warm-up run of each subject and baseline first, and in (b) one more before each",
         "  batch of short runs, which follows a long run of the loop.",
         "- Generated inputs go to `bench/_work/` (ignored by git); see `bench/large_scene.py` and",
@@ -102,11 +111,31 @@ def markdown(rows: list[Row], machine: dict[str, str], seconds: float) -> str:
     return "\n".join(lines)
 
 
+def isolated(key: str) -> Row:
+    """Row `key` run by a child interpreter, its Row handed back pickled."""
+    with tempfile.TemporaryDirectory(prefix="bench-") as tmp:
+        out = Path(tmp) / "row.pickle"
+        done = subprocess.run([sys.executable, "-m", "bench", "--one", key, str(out)],
+                              cwd=Path(__file__).resolve().parent.parent, check=False)
+        if done.returncode != 0 or not out.exists():
+            raise SystemExit(f"bench: row ({key}) failed to run (exit {done.returncode})")
+        row = pickle.loads(out.read_bytes())
+    assert isinstance(row, Row)
+    return row
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
     parser.add_argument("rows", nargs="*", metavar="ROW",
                         help=f"rows to run ({', '.join(ROWS)}); default all, and only a full run writes RESULTS.md")
+    parser.add_argument("--one", nargs=2, metavar=("ROW", "FILE"), help=argparse.SUPPRESS)  # a child's one row
     args = parser.parse_args(argv)
+    if args.one:
+        key, out = args.one
+        if key not in ROWS:
+            parser.error(f"unknown row {key!r}")
+        Path(out).write_bytes(pickle.dumps(ROWS[key]()))
+        return 0
     unknown = [r for r in args.rows if r not in ROWS]
     if unknown:
         parser.error(f"unknown row {unknown[0]!r} (rows: {', '.join(ROWS)})")
@@ -116,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[Row] = []
     for key in keys:
         print(f"bench: row ({key}) ...", file=sys.stderr, flush=True)
-        rows.append(ROWS[key]())
+        rows.append(isolated(key))
     seconds = time.perf_counter() - start
     print("\n".join(table(rows)))
     if keys == list(ROWS):

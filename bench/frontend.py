@@ -5,7 +5,8 @@ std.human, and scenes whose figures play them, with comments sprinkled in. The f
 end is `compile_path` on that file (it also loads std.human through `use`); the baseline
 parses the same two texts with a plain `lark.Lark(grammar, parser="lalr")` built from
 the project's grammar file, with no position tracking and no callbacks. Building either
-parser is a one-off cost and is left out of both timings.
+parser is a one-off cost and is left out of both timings. `compile_path` pauses the cyclic
+garbage collector while it runs; the bare parse is also timed so, and that ratio reported.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from bench.large_scene import MOVES
 from bench.machine import ROOT
 from bench.timing import Row, fmt_s, interleaved, samples_text, work_dir
 from marionette_lang.compiler import compile_path
+from marionette_lang.compiler.collector import paused
 from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.source import STD_DIR
 from marionette_lang.grammar import GRAMMAR, parse, parser, reference_parser
@@ -113,6 +115,10 @@ def run() -> Row:
         bare.parse(text)
         bare.parse(std_text)
 
+    def bare_quiet() -> None:  # the same with automatic collection off, as compile_path runs
+        with paused():
+            bare_parse()
+
     def front_end() -> None:
         diags = Diagnostics()
         if compile_path(path, diags) is None or diags.items:
@@ -135,8 +141,9 @@ def run() -> Row:
     diags = Diagnostics()
     program = compile_path(path, diags)
     assert program is not None
-    times = interleaved({"front": front_end, "bare": bare_parse, "parse": project_parse}, ROUNDS)
-    ft, bt, pt = times["front"], times["bare"], times["parse"]
+    times = interleaved({"front": front_end, "bare": bare_parse, "parse": project_parse, "quiet": bare_quiet},
+                        ROUNDS)
+    ft, bt, pt, qt = times["front"], times["bare"], times["parse"], times["quiet"]
     ratio = ft.median / bt.median
     details = [
         f"Source: {lines:,} lines ({len(text.splitlines()):,} generated: {POSES:,} poses, {SCRIPTS:,} scripts, "
@@ -148,6 +155,10 @@ def run() -> Row:
         f"{fmt_s(bt.median)}, {lines / bt.median:,.0f} lines/s ({samples_text(bt)}).",
         f"Of the front end, parsing alone (grammar.parse: trees with positions, comments) takes a median "
         f"{fmt_s(pt.median)}, {pt.median / bt.median:.2f}x the bare parse; the checks and the IR take the rest.",
+        f"compile_path pauses Python's cyclic garbage collector (marionette_lang/compiler/collector.py: the "
+        f"front end makes no reference cycles, and the collector's passes over its growing trees were about 40% "
+        f"of its time); lark, as a user runs it, keeps it on. The bare parse with the collector paused too: "
+        f"median {fmt_s(qt.median)}, and the front end {ft.median / qt.median:.2f}x that.",
         f"Trees checked equal to lark's own propagate_positions=True parse, positions included: this source, "
         f"std.human and examples/*.mar ({checked}).",
         f"Not timed: building the parser (once per process, cached) took {fmt_s(build)}.",

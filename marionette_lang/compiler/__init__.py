@@ -65,7 +65,16 @@ def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
                  allow_outside_root: bool = False) -> Program | None:
     """Compile a file; `scene` restricts scene checks to one scene. None when there are errors.
 
-    `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md)."""
+    `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md). The
+    cyclic garbage collector is paused meanwhile (`collector`: the front end makes no cycles)."""
+    from marionette_lang.compiler.collector import paused
+
+    with paused():
+        return _compile_path(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root)
+
+
+def _compile_path(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, memory_budget: int | None,
+                  max_points: int | None, allow_outside_root: bool) -> Program | None:
     # The stages are imported here, not at the top: the grammar imports compiler.diagnostics,
     # and importing the stages with the package would make that import circular.
     from marionette_lang.compiler.bodies import Bodies

@@ -7,6 +7,7 @@ script frames map to scene frames by the ratio of rates.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 from lark import Token, Tree
 
@@ -27,6 +28,29 @@ MIN_FPS, MAX_FPS = 0.001, 100_000.0
 MAX_FRAME = 10**12  # frame numbers beyond this are surely typos, and would lose float precision
 
 
+def _count(diags: Diagnostics, path: str, tok: Token) -> int | None:
+    value = units.token_quantity(path, tok, units.COUNT, diags)
+    if value is None:
+        return None
+    if abs(value) > MAX_FRAME:
+        diags.error("E051", f"frame number `{tok}` is out of range", span(path, tok),
+                    f"frames lie within +/-{MAX_FRAME:.0e}")
+        return None
+    return int(value)
+
+
+def _fps(diags: Diagnostics, path: str, item: Tree) -> float | None:
+    """`fps 30` as in SPEC section 3: a bare number is frames per second; `30fps`, `30Hz` too."""
+    tok = item.children[0]
+    bare = not units.split(str(tok))[1]
+    value = units.token_quantity(path, tok, units.FACTOR if bare else units.RATE, diags)
+    if value is not None and not MIN_FPS <= value <= MAX_FPS:  # so rates' ratios stay finite
+        diags.error("E053", f"a frame rate must lie between {MIN_FPS:g}fps and {MAX_FPS:g}fps",
+                    span(path, item))
+        return None
+    return value
+
+
 class Scenes:
     def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics,
                  max_points: int | None = None, clamp: bool = False):
@@ -34,31 +58,13 @@ class Scenes:
         self.styles = StyleReader(diags, max_points)
         self.motion = MotionSources(diags, clamp)
         self.takes = TrackedTakes(table, bodies, self.motion, diags)  # `.mtake` via a tracker; `.npz` to motion
+        # Partials over `diags`, not bound methods handed to `Scripts`: those would make a reference
+        # cycle through this object, and every tree it holds would wait for the cyclic collector.
+        self._count, self._fps = partial(_count, diags), partial(_fps, diags)
         self.scripts = Scripts(table, bodies, poses, diags, clamp, self._count, self._fps)
 
     def _num(self, path: str, tok: Token, kind: str) -> float | None:
         return units.token_quantity(path, tok, kind, self.diags)
-
-    def _count(self, path: str, tok: Token) -> int | None:
-        value = self._num(path, tok, units.COUNT)
-        if value is None:
-            return None
-        if abs(value) > MAX_FRAME:
-            self.diags.error("E051", f"frame number `{tok}` is out of range", span(path, tok),
-                             f"frames lie within +/-{MAX_FRAME:.0e}")
-            return None
-        return int(value)
-
-    def _fps(self, path: str, item: Tree) -> float | None:
-        """`fps 30` as in SPEC section 3: a bare number is frames per second; `30fps`, `30Hz` too."""
-        tok = item.children[0]
-        bare = not units.split(str(tok))[1]
-        value = self._num(path, tok, units.FACTOR if bare else units.RATE)
-        if value is not None and not MIN_FPS <= value <= MAX_FPS:  # so rates' ratios stay finite
-            self.diags.error("E053", f"a frame rate must lie between {MIN_FPS:g}fps and {MAX_FPS:g}fps",
-                             span(path, item))
-            return None
-        return value
 
     # -- scripts (compiler.scripts) ------------------------------------------------------
     def check_script(self, decl: Decl) -> None:
