@@ -1,18 +1,16 @@
 """Row (5b): live latency over a real pseudo-terminal at 921,600 baud and 120 Hz, byte written to
-angles available, decode + live solve against decode alone.
+angles available: `marionette record --scene`'s recorder and live take against decoding alone.
 
 The stream of row (5a) (bench/tracked.py) goes down a pty: a writer process, the tracker, writes
 each frame at its 120 Hz tick and notes `perf_counter_ns` (CLOCK_MONOTONIC, one clock for both
-processes) just before the write. The reader, pyserial on the pty's other end at 921,600 baud,
-waits in select and reads what is waiting (as `marionette record` does) and feeds it to
-`protocol_decode.Decoder`; in the subject, the frames of each read go to
-`tracking.live.LiveSolver.steps` together (as the live take catches up). A frame's latency ends
-when its angles are back; then the solver's `settle` prepares the next frame, as
-`live_take.LiveTake` does, before the reader waits again. Backlog: frames written but not yet
-through when a frame is done. Baseline and subject alternate, 1,200 frames a session; one more
-session solves frame by frame with `step`, and `step` is timed alone. The hypervisor's steal time
-over the sessions is reported: on a shared host it moves the tail more than the code does.
-"""
+processes) just before the write. The subject is what `marionette record --scene` runs: `record`
+on the pty's other end (pyserial at 921,600 baud) writing the take file, its `on_frames` hook
+feeding a `LiveTake`, whose thread solves and reports each frame's angles (`on_solved`): a frame's
+latency ends there. The baseline is a bare select-and-read loop feeding the decoder. A third kind
+solves on the reading thread itself, and one more session frame by frame; `step` is timed alone.
+Backlog: frames written but not yet through when a frame is done. Kinds alternate, 1,200 frames a
+session. The hypervisor's steal time over the sessions is reported: on a shared host it moves the
+tail more than the code does."""
 
 from __future__ import annotations
 
@@ -34,8 +32,10 @@ import serial
 from bench.timing import Row, Timing, work_dir
 from bench.tracked import RATE, Take, take
 from marionette_lang.tracking.live import LiveSolver
+from marionette_lang.tracking.live_take import LiveTake
 from marionette_lang.tracking.protocol import BAUD
 from marionette_lang.tracking.protocol_decode import Decoder
+from marionette_lang.tracking.record import record
 from marionette_lang.tracking.simulate import frame_sizes
 
 TARGET_P99 = 10e-3  # seconds
@@ -98,46 +98,95 @@ print(*written)
 """
 
 
-def session(frames: list[bytes], subject: Subject | None) -> Session:
+# A session's reader: given the pty's device, the frame count, `done` to fill with the time each
+# frame's angles (or codes) were out, and whether the writer has ended, it reads until all are done.
+Reader = Callable[[str, int, np.ndarray, Callable[[], bool]], None]
+
+
+def inline(subject: Subject | None) -> Reader:
+    """A bare loop: pyserial waits in select and reads what is waiting, the decoder's batch goes to
+    `subject` on this thread (None: decoding only)."""
+
+    def read(device: str, n: int, done: np.ndarray, writer_gone: Callable[[], bool]) -> None:
+        port = serial.Serial(device, BAUD, timeout=0.2)
+        decoder, got = Decoder(), 0
+        try:
+            while got < n:
+                ready = select.select([port.fileno()], [], [], 0.2)[0]  # as the recorder reads: what is waiting
+                data = port.read(port.in_waiting or 1) if ready else b""
+                if not data:
+                    if writer_gone():
+                        break
+                    continue
+                batch = decoder.feed_batch(data)
+                if not len(batch):
+                    continue
+                if subject is not None:
+                    subject[0](batch.codes())
+                number = batch.number[batch.number < n]
+                done[number] = time.perf_counter_ns()
+                got += len(batch)
+                if subject is not None:
+                    subject[1]()
+        finally:
+            port.close()
+
+    return read
+
+
+def recorder(t: Take) -> Reader:
+    """`marionette record --scene`'s own parts: `record` reading the port and writing the take, its
+    `on_frames` hook queueing for a `LiveTake`, whose thread solves and reports each frame's angles
+    through `on_solved`."""
+
+    def read(device: str, n: int, done: np.ndarray, writer_gone: Callable[[], bool]) -> None:
+        def solved(numbers: np.ndarray, _angles: np.ndarray, _root_at: np.ndarray) -> None:
+            now = time.perf_counter_ns()
+            done[numbers[numbers < n]] = now
+
+        gone: list[float] = []
+
+        def stop() -> bool:  # every frame through, or the writer gone a second (the rest never came)
+            if writer_gone() and not gone:
+                gone.append(time.monotonic())
+            return bool((done >= 0).all()) or bool(gone and time.monotonic() - gone[0] > 1.0)
+
+        live = LiveTake(LiveSolver(t.tracker, t.body, t.rig), on_solved=solved).start()
+        out = work_dir("live") / "recorded.mtake"
+        try:
+            record(device, out, t.tracker.name, reconnect=False, on_frames=live.feed, status=None, live=live,
+                   stop=stop)
+        finally:
+            live.stop()
+            out.unlink(missing_ok=True)
+
+    return read
+
+
+def session(frames: list[bytes], reader: Reader) -> Session:
     """One pass of every frame through a fresh pty at RATE Hz. The writer is a process started afresh:
     the tracker is no part of the reader's interpreter (a thread would take the GIL from it at every
-    frame), nor of its memory (a fork would make the reader copy its pages as it writes them)."""
+    frame), nor of its memory (a fork would make the reader copy its pages as it writes them). The
+    objects made before are frozen out of the garbage collector's passes, as `marionette record` does."""
     n, period = len(frames), round(1e9 / RATE)
     done = np.full(n, -1, np.int64)
     master, slave = os.openpty()
     tty.setraw(slave)
-    port = serial.Serial(os.ttyname(slave), BAUD, timeout=0.2)
     start = time.perf_counter_ns() + 300_000_000  # CLOCK_MONOTONIC: the writer's clock too
     job = work_dir("live") / "frames.pickle"
     job.write_bytes(pickle.dumps((frames, [wire_ns(f) for f in frames], start, period)))
-    decoder, got = Decoder(), 0
     gc.collect()
+    gc.freeze()
     writer = subprocess.Popen([sys.executable, "-I", "-c", WRITER, str(master), str(job)], pass_fds=(master,),
                               stdout=subprocess.PIPE, text=True)
     try:
-        while got < n:
-            ready = select.select([port.fileno()], [], [], 0.2)[0]  # as the recorder reads: what is waiting
-            data = port.read(port.in_waiting or 1) if ready else b""
-            if not data:
-                if writer.poll() is not None:
-                    break
-                continue
-            batch = decoder.feed_batch(data)
-            if not len(batch):
-                continue
-            if subject is not None:
-                subject[0](batch.codes())
-            number = batch.number[batch.number < n]
-            done[number] = time.perf_counter_ns()
-            got += len(batch)
-            if subject is not None:
-                subject[1]()
+        reader(os.ttyname(slave), n, done, lambda: writer.poll() is not None)
         stamps = writer.communicate(timeout=60)[0].split()
     finally:
+        gc.unfreeze()
         if writer.poll() is None:
             writer.kill()
             writer.wait()
-        port.close()
         os.close(master)
         os.close(slave)
     written = np.full(n, -1, np.int64)
@@ -209,26 +258,36 @@ def run() -> Row:
         after[i] = time.perf_counter() - began - alone[i]
     base: list[Session] = []
     sub: list[Session] = []
+    bare: list[Session] = []
     ticks = cpu_ticks()
     for _ in range(ROUNDS):
-        base.append(session(frames, None))
-        sub.append(session(frames, solving(t)))
-    per_frame = session(frames, solving(t, per_frame=True))
+        base.append(session(frames, inline(None)))
+        sub.append(session(frames, recorder(t)))
+        bare.append(session(frames, inline(solving(t))))
+    per_frame = session(frames, inline(solving(t, per_frame=True)))
     stolen, every = cpu_ticks() - ticks
-    b, a = Summary.of(base), Summary.of(sub)
+    b, a, c = Summary.of(base), Summary.of(sub), Summary.of(bare)
     passed = a.p99 <= TARGET_P99 and a.lost == 0 and a.backlog <= 1
     wire = wire_ns(frames[0]) / 1e9
     details = [
         f"{len(frames):,} frames of {len(frames[0])} bytes a session (10 s at {RATE:g} Hz, the take of row (5a)), "
         f"{ROUNDS} sessions of each kind, alternating; the pty is set raw and read through pyserial at {BAUD:,} baud.",
-        b.text("Decode only"),
-        a.text("Decode + LiveSolver.steps (each read's frames at once)"),
+        b.text("Decode only (a bare select-and-read loop, the decoder)"),
+        a.text("The subject, `marionette record --scene`'s own parts: `record` reads the port and appends each "
+               "frame to a take file, its `on_frames` hook queues the batch for a `LiveTake`, whose thread solves "
+               "what is queued with `LiveSolver.steps` and reports the angles (`on_solved`), then `settle`s"),
+        c.text("Decode + LiveSolver.steps on the reading thread (no take file, no thread handoff)"),
         f"LiveSolver.step alone, on the {len(alone):,} frames decoded beforehand: p50 {ms(float(np.median(alone)))}, "
         f"p99 {ms(float(np.percentile(alone, 99)))}, and its `settle` after it (off the latency path) p50 "
-        f"{ms(float(np.median(after)))}, against {ms(1 / RATE)} between frames.",
+        f"{ms(float(np.median(after)))}, against {ms(1 / RATE)} between frames. Run back to back it stays in the "
+        "caches; a frame every 8.3 ms with other work between finds them cold, and the same step then takes about "
+        "twice as long (measured with a sleep or a busy loop between steps), which is what the sessions see.",
         Summary.of([per_frame]).text("Decode + LiveSolver.step frame by frame (no catching up), one more session"),
         f"The hypervisor took {stolen / max(every, 1):.0%} of the CPUs' time over the sessions (steal, /proc/stat): "
         "time the reader waited for a CPU, which no code wins back. `step alone` shows how slow the CPUs were.",
+        "Each session freezes the objects made before it out of the garbage collector's passes "
+        "(`gc.freeze`), as `marionette record` does once it is set up: unfrozen, one full pass over this "
+        "process's heap stalled a session by some 50 ms.",
         "The writer is a process of its own, as the tracker is: a writer thread would share the reader's GIL, "
         "and on this machine its wake-ups (one forced GIL switch a frame) added 1 to 5 ms to the subject's p99. "
         f"A late writer sends its frames no faster than the line carries them ({ms(wire)} a frame at {BAUD:,} "
@@ -237,10 +296,10 @@ def run() -> Row:
         "Backlog: frames written but not yet through when a frame is done; kept up means never more than 1. A reader "
         "that falls behind fills the pty's buffer, and then the writer's writes block (a real line would overrun and "
         "lose bytes instead): the latency from the ticks shows it.",
-        "Judged: p99 <= 10 ms, no frame lost, kept up; the ratio of the p50s is reported. On the shared 2-core "
-        "machine the tail moves from run to run.",
+        "Judged on the subject: p99 <= 10 ms, no frame lost, kept up; the ratio of the p50s is reported. On the "
+        "shared 2-core machine the tail moves from run to run.",
     ]
     return Row("5b", f"live latency, pty at {BAUD:,} baud, {RATE:g} Hz, byte written to angles",
-               f"decode + LiveSolver.steps ({a.short})", f"decode only ({b.short})", a.latency, b.latency,
+               f"record + LiveTake ({a.short})", f"decode only ({b.short})", a.latency, b.latency,
                "live / decode p50", a.latency.median / b.latency.median, "reported; p99 <= 10 ms, 0 lost, backlog <= 1",
                passed, details)

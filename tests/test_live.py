@@ -262,13 +262,19 @@ def test_skipped_frames_are_frames_that_saw_nothing(setup: Setup) -> None:
 def test_the_live_thread_solves_every_frame_and_goes_on_past_lost_ones(setup: Setup) -> None:
     batch = decode_all(setup.data)[0]
     frames = batch.frames()
-    take = LiveTake(setup.solver()).start()
+    reported: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    take = LiveTake(setup.solver(), on_solved=lambda *got: reported.append(got)).start()
     kept = [f for f in frames if not 40 <= f.number < 45]  # five frames lost on the line
     for k in range(0, len(kept), 3):
         take.feed(decode_all(b"".join(encode_frame(f) for f in kept[k:k + 3]))[0])
         time.sleep(0.001)
     take.stop(PATIENCE)
     assert take.solved + take.skipped == len(kept) and take.failed == 0
+    numbers = np.concatenate([n for n, _, _ in reported])  # on_solved: every frame solved, in order, once
+    assert len(numbers) == take.solved and (np.diff(numbers) > 0).all() and not np.isin(numbers, range(40, 45)).any()
+    assert all(a.shape == (len(n), len(setup.figure.body.segments), 3) and r.shape == (len(n), 3)
+               for n, a, r in reported)
+    np.testing.assert_array_equal(reported[-1][1][-1], take.pose[0])
     assert take.pose is not None and take.pose[2] == frames[-1].number
     assert take.messages() == []
     assert re.match(r"live \d+\.\d Hz, \d+\.\d ms a frame, lag 4\.\d frames", take.status())

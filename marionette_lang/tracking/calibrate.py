@@ -151,10 +151,11 @@ def correct(lut: Lut, uv: np.ndarray) -> np.ndarray:
     cell = np.clip(np.floor(t).astype(np.intp), 0, lut.nodes - 2)
     w = t - cell
     wu, wv = w[..., :1], w[..., 1:]
-    table = np.stack([lut.du, lut.dv], -1)
-    j, i = cell[..., 0], cell[..., 1]
-    top = table[i, j] * (1 - wu) + table[i, j + 1] * wu
-    bottom = table[i + 1, j] * (1 - wu) + table[i + 1, j + 1] * wu
+    table = lut.table  # (nodes * nodes, 2), made once: stacking it per call moved 67 KB a camera a frame
+    k = cell[..., 1] * lut.nodes + cell[..., 0]
+    top = table[k] * (1 - wu) + table[k + 1] * wu
+    k += lut.nodes
+    bottom = table[k] * (1 - wu) + table[k + 1] * wu
     out = uv + top * (1 - wv) + bottom * wv
     out[~finite] = np.nan
     return out

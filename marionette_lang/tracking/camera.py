@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -175,6 +176,11 @@ class Lut:
     @property
     def step(self) -> float:
         return SENSOR_MAX / (self.nodes - 1)
+
+    @cached_property
+    def table(self) -> np.ndarray:
+        """(nodes * nodes, 2): du and dv side by side, row-major by v then u, for `correct`'s lookups."""
+        return np.stack([self.du, self.dv], -1).reshape(-1, 2)
 
 
 @dataclass(frozen=True, eq=False)

@@ -72,10 +72,11 @@ class CausalLowpass:
     where body motion lives (order 2 at 6 Hz cutoff, 100 Hz: about 3.7 frames).
     """
 
-    __slots__ = ("_missing", "_sos", "_started", "_steady", "_zi", "reset_after")
+    __slots__ = ("_coef", "_missing", "_sos", "_started", "_steady", "_zi", "reset_after")
 
     def __init__(self, points: int, fps: float, cutoff_hz: float, order: int = 2, reset_after: int = 10):
         self._sos = _design(fps, cutoff_hz, order)
+        self._coef = [tuple(float(c) for c in section) for section in self._sos]  # b0 b1 b2 a0 (1) a1 a2
         self._steady = signal.sosfilt_zi(self._sos)[:, :, None, None]  # (sections, 2, 1, 1)
         self._zi = np.zeros((len(self._sos), 2, points, 3))
         self._started = np.zeros(points, dtype=bool)
@@ -99,11 +100,16 @@ class CausalLowpass:
         if fresh.any():
             self._zi[:, :, fresh] = self._steady * frame[fresh][None, None]
             self._started |= fresh
-        x = np.where(seen[:, None], frame, 0.0)
-        y, zi = signal.sosfilt(self._sos, x[None], axis=0, zi=self._zi)
-        self._zi = np.where(seen[None, None, :, None], zi, self._zi)
+        # scipy's sosfilt (transposed direct form II) written out for one sample: the call costs
+        # tens of microseconds of checks a frame, the arithmetic a few.
+        y = np.where(seen[:, None], frame, 0.0)
+        keep = seen[:, None]
+        for (b0, b1, b2, _, a1, a2), z in zip(self._coef, self._zi, strict=True):
+            x, y = y, b0 * y + z[0]
+            np.copyto(z[0], b1 * x - a1 * y + z[1], where=keep)
+            np.copyto(z[1], b2 * x - a2 * y, where=keep)
         self._missing = np.where(seen, 0, self._missing + 1)
-        return np.where(seen[:, None], y[0], np.nan)
+        return np.where(keep, y, np.nan)
 
 
 def midpoint(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 
 from marionette_lang.compiler.ir import Body, Tracker
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
-from marionette_lang.runtime.skeleton import skeleton
+from marionette_lang.runtime.skeleton import Skeleton, skeleton
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,10 +68,26 @@ def group_points(leds: np.ndarray, wear: Layout, offsets: np.ndarray | None = No
 
 def pose(body: Body, angles: np.ndarray, root_at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(F, S, 3, 3) each segment's world rotation and (F, S, 3) its distal point, for angles (F, S, 3)."""
-    skel = skeleton(body)
+    skel, joints = _skeleton(body)
     world = world_transforms(skel, local_transforms(skel, joint_angles(skel, angles), root_at))
-    frames = world[:, skel.segment_joints[np.argsort(skel.segment_of[skel.segment_joints])]]
+    frames = world[:, joints]
     return frames[..., :3, :3], frames[..., :3, 3] + frames[..., :3, 2] * skel.lengths[:, None]
+
+
+_SKELETONS: dict[int, tuple[Body, Skeleton, np.ndarray]] = {}
+
+
+def _skeleton(body: Body) -> tuple[Skeleton, np.ndarray]:
+    """The body's skeleton and each segment's joint in it, kept by identity (the body is held, so its id
+    is not reused): the live solver poses one frame at a time, and rebuilding these was a third of it."""
+    kept = _SKELETONS.get(id(body))
+    if kept is None or kept[0] is not body:
+        if len(_SKELETONS) >= 32:
+            _SKELETONS.clear()
+        skel = skeleton(body)
+        joints = skel.segment_joints
+        kept = _SKELETONS[id(body)] = (body, skel, joints[np.argsort(skel.segment_of[joints])])
+    return kept[1], kept[2]
 
 
 def world_offsets(turns: np.ndarray, wear: Layout) -> np.ndarray:

@@ -7,6 +7,7 @@ import itertools
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,6 +19,8 @@ from marionette_lang.tracking.protocol_decode import FrameBatch
 if TYPE_CHECKING:
     from marionette_lang.tracking.live import LiveSolver
 
+OnSolved = Callable[[np.ndarray, np.ndarray, np.ndarray], object]  # frame numbers, (F, S, 3) angles, (F, 3) roots
+
 
 class LiveTake:
     """A `LiveSolver` on its own thread, fed by the recorder's `on_frames` hook.
@@ -27,10 +30,12 @@ class LiveTake:
     lost on the line age the filter through `skip`, and a backlog over `behind` seconds is skipped
     rather than shown late. The newest pose is published (`pose`) before the solver's `settle`
     prepares the next frame. A failing solve is reported once (`messages`) and the next frames are
-    tried again: the take is the recorder's, and nothing here can stop it."""
+    tried again: the take is the recorder's, and nothing here can stop it. `on_solved(numbers, angles,
+    root_at)`, if given, is called on this thread with each run of frames solved together, as soon as
+    their angles are out (bench row 5b times the recorder by it; a streaming client could be fed so)."""
 
-    def __init__(self, solver: LiveSolver, behind: float = 0.1):
-        self.solver = solver
+    def __init__(self, solver: LiveSolver, behind: float = 0.1, on_solved: OnSolved | None = None):
+        self.solver, self.on_solved = solver, on_solved
         self.most = max(1, round(behind * solver.rate))
         self.pose: tuple[np.ndarray, np.ndarray, int] | None = None  # angles, root_at, frame number
         self.solved = self.skipped = self.failed = 0
@@ -104,6 +109,8 @@ class LiveTake:
                 self.solver.skip(int(lost[a]))
                 angles, root_at = self.solver.steps(codes[a:b])
                 self.solved += b - a
+                if self.on_solved is not None:
+                    self.on_solved(numbers[a:b], angles, root_at)
             self.pose = (angles[-1], root_at[-1], int(numbers[-1]))
             self.solver.settle()  # the next frame's offsets, now that the pose is out
         except Exception as exc:  # any failure: reported once; the recording goes on

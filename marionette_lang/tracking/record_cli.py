@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import signal
 import sys
 import threading
@@ -71,6 +72,10 @@ def run_record(args: argparse.Namespace) -> int:
                       header=header, on_frames=None if take is None else take.feed, live=take)
 
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # Everything made so far (modules, the compiled scene, the solver, a preview's VTK objects) lives as
+    # long as the take: frozen, the collector's passes during it skip them. Unfrozen, one full pass
+    # over them stalled the live solve by some 50 ms, six frames at 120 Hz (docs/recording.md).
+    gc.freeze()
     try:
         if take is not None:
             take.start()
