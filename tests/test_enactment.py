@@ -64,6 +64,37 @@ script act for human {
   key rest
 }
 
+pose spread for human {
+  left_arm      x 50deg
+  right_arm     x -50deg
+  left_forearm  y -40deg
+  right_forearm y -40deg
+  spine_lumbar  y -10deg
+  head          z 20deg
+}
+
+pose bend for human {
+  left_thigh     y -30deg
+  left_leg       y 40deg
+  right_thigh    y -15deg
+  right_leg      y 20deg
+  spine_thoracic z 10deg
+  left_arm       x 20deg
+  right_arm      x -30deg
+  right_forearm  y -60deg
+}
+
+script gesture for human {
+  fps 30
+  interpolate bspline
+  key rest   then 59
+  key spread then 59
+  key bend   then 59
+  key spread then 59
+  key bend   then 59
+  key rest
+}
+
 scene walking {
   fps 30
   frames 0..299
@@ -74,6 +105,12 @@ scene acting {
   fps 30
   frames 0..299
   figure wendy : female_50 { at -0.5m 0m 0m; play act from 0 }
+}
+
+scene gesturing {
+  fps 30
+  frames 0..299
+  figure wendy : female_50 { at -0.5m 0m 0m; play gesture from 0 }
 }
 """
 PLAYBACK = """marionette 1
@@ -207,7 +244,7 @@ def errors(run: dict[str, np.ndarray]) -> tuple[float, float, int]:
     return position, float(np.degrees(np.sqrt((turn**2).mean()))), len(truth) - len(usd)
 
 
-@pytest.mark.parametrize("scene", ["walking", "acting"])
+@pytest.mark.parametrize("scene", ["walking", "acting", "gesturing"])
 def test_enacted_without_occlusion_matches_the_truth(project: Path, scene: str) -> None:
     run = enact(project, scene, scene)
     position, angle, missing = errors(run)
@@ -218,10 +255,14 @@ def test_enacted_without_occlusion_matches_the_truth(project: Path, scene: str) 
     assert angle <= 2.0
 
 
-def test_enacted_with_occlusion_and_dropout_loses_no_frame(project: Path) -> None:
-    run = enact(project, "walking", "hidden", "--occlusion", "--dropout", "1%")
+@pytest.mark.parametrize("scene", ["walking", "gesturing"])
+def test_enacted_with_occlusion_and_dropout_loses_no_frame(project: Path, scene: str) -> None:
+    """The walk, and a keyframed script whose poses the two cameras can see (arms out to the sides, a
+    knee and the trunk bent). `acting`'s reach and crouch hide whole chains (an arm, both legs) from
+    both cameras for up to 6 s: nothing recovers those, and it is not run here (docs/solving-takes.md)."""
+    run = enact(project, scene, f"hidden_{scene}", "--occlusion", "--dropout", "1%")
     position, angle, missing = errors(run)
-    print(f"\noccluded walk: joint position RMS {1000 * position:.2f} mm, joint angle RMS {angle:.3f} deg")
+    print(f"\noccluded {scene}: joint position RMS {1000 * position:.2f} mm, joint angle RMS {angle:.3f} deg")
     assert len(run["solved"]) == len(run["angles"]) and missing == 0
     assert np.isfinite(run["solved"]).all()
     assert position <= 0.015

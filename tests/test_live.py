@@ -28,7 +28,7 @@ from marionette_lang.tracking.leds import HUMAN_SEGMENTS
 from marionette_lang.tracking.live import LiveSolver
 from marionette_lang.tracking.live_take import LiveTake
 from marionette_lang.tracking.mtake import read_mtake
-from marionette_lang.tracking.pipeline import process, read_rig
+from marionette_lang.tracking.pipeline import process, read_rig, regular
 from marionette_lang.tracking.protocol import Frame, encode_frame
 from marionette_lang.tracking.protocol_decode import decode_all
 from marionette_lang.tracking.simulate import frame_sizes, simulate_frames
@@ -70,6 +70,40 @@ script waving for human {{
   key rest
 }}
 
+pose spread for human {{
+  left_arm x 50deg
+  right_arm x -50deg
+  left_forearm y -40deg
+  right_forearm y -40deg
+  spine_lumbar y -10deg
+}}
+
+pose bend for human {{
+  left_thigh y -30deg
+  left_leg y 40deg
+  spine_thoracic z 10deg
+  right_arm x -30deg
+  right_forearm y -60deg
+}}
+
+script gesture for human {{
+  fps 30
+  interpolate bspline
+  key rest then 29
+  key spread then 29
+  key bend then 29
+  key rest
+}}
+
+scene gesturing {{
+  fps 30
+  frames 0..89
+  figure cy : female_50 {{
+    at -0.5m 0m 0m
+    play gesture from 0
+  }}
+}}
+
 scene walking {{
   fps 30
   frames 0..40
@@ -99,6 +133,7 @@ class Setup:
         diags = Diagnostics()
         program = compile_path(self.file, diags)
         assert program is not None and not diags.errors, [diags.render(d) for d in diags.items]
+        self.program = program
         self.scene: Scene = program.scene("walking")
         self.figure: Figure = self.scene.figures[0]
         self.trackers: dict[str, Tracker] = {t.name: t for t in program.trackers}
@@ -182,6 +217,25 @@ def test_live_agrees_with_the_offline_pipeline(setup: Setup, tracker: str) -> No
     apart = rms(joints(setup, angles, root_at)[SETTLED:] - want)
     print(f"\n{tracker}: live vs offline {solver.latency_frames:.2f} frames late: {1e3 * apart:.1f} mm RMS")
     assert apart <= 0.008
+
+
+def test_live_under_occlusion_and_dropout_follows_what_the_cameras_see(setup: Setup) -> None:
+    """A keyframed script the two cameras can see (docs/solving-takes.md, "What two cameras cannot see"),
+    with the simulator's occlusion and 1% of its samples dropped: the live joints stay near the truth
+    delayed by the filter's lag."""
+    scene = setup.program.scene("gesturing")
+    data, truth = simulate_frames(scene, "cy", RATE, occlusion=True, dropout=0.01, seed=4)
+    codes, _, lost = regular(decode_all(data)[0])
+    assert lost == 0 and len(codes) == len(truth.joints)
+    solver = LiveSolver(setup.trackers["suit"], scene.figures[0].body, setup.rig)
+    angles, root_at = run(solver, codes)
+    skel = skeleton(scene.figures[0].body)
+    got = world_transforms(skel, local_transforms(skel, joint_angles(skel, angles), root_at))[..., :3, 3]
+    error = rms(got[SETTLED:] - delayed(truth.joints, solver.latency_frames)[SETTLED:])
+    print(f"\nlive, occluded gesture: {1e3 * error:.1f} mm RMS against the truth, "
+          f"{solver.latency_frames:.2f} frames late")
+    assert np.isfinite(angles).all()
+    assert error <= 0.015
 
 
 def test_frames_solved_together_match_frames_solved_one_by_one(setup: Setup, solved: Solved) -> None:
