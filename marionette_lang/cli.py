@@ -12,7 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from marionette_lang import __version__
-from marionette_lang.compiler import compile_path, memory_budget_from_env
+from marionette_lang.compiler import Program, compile_path, memory_budget_from_env
 from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.ir import Scene
 from marionette_lang.compiler.names import did_you_mean
@@ -177,19 +177,25 @@ def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:
 
     Shared by compile, render and preview; the caller prints `diags`.
     """
+    loaded = load_program(args, diags)
+    return None if loaded is None else loaded[1]
+
+
+def load_program(args: argparse.Namespace, diags: Diagnostics) -> tuple[Program, Scene] | None:
+    """`load_scene`, with the program it came from (its trackers, for `simulate --tracker`)."""
     program = compile_path(args.file, diags, clamp=args.clamp, scene=args.scene, memory_budget=args.memory_budget,
                            max_points=args.max_points, allow_outside_root=getattr(args, "allow_outside_root", False))
     if program is None:
         return None
     if args.scene is not None:
-        return program.scene(args.scene)
+        return program, program.scene(args.scene)
     if len(program.root_scenes) != 1:
         names = ", ".join(program.root_scenes)
         diags.error("E050", f"`{args.file}` has {len(program.root_scenes)} scenes; pick one with --scene NAME"
                     if program.root_scenes else f"`{args.file}` has no scene to compile", None,
                     f"scenes: {names}" if names else "add a `scene NAME { ... }` block")
         return None
-    return program.scene(program.root_scenes[0])
+    return program, program.scene(program.root_scenes[0])
 
 
 def _compile(args: argparse.Namespace) -> int:

@@ -16,7 +16,7 @@ from marionette_lang.compiler import compile_path
 from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.ir import LedGroup, Scene, Tracker
 from marionette_lang.runtime.evaluate import joint_of_segment
-from marionette_lang.runtime.skeleton import skeleton
+from marionette_lang.runtime.skeleton import Skeleton, skeleton
 from marionette_lang.tracking.calibrate import build_lut, grid_lights
 from marionette_lang.tracking.camera import MISSING, Rig, default_rig, dequantize
 from marionette_lang.tracking.groups import layout, world_offsets
@@ -322,3 +322,137 @@ def test_cli_grid(tmp_path: Path) -> None:
     batch, events = decode_all(received)
     assert code == 0 and events == [] and len(batch) == -(-len(grid_lights()) // MAX_SAMPLES)
     assert np.array_equal(np.load(tmp_path / "truth.npz")["leds"][0], grid_lights())
+
+
+CRANE = """marionette 1
+use std.human
+
+class crane {
+  segment base  parent root length 0cm radius 6cm
+  segment mast  parent base length 80cm radius 4cm limit x -90deg..90deg limit y -90deg..90deg
+  segment boom  parent mast length 60cm radius 3cm limit y -150deg..0deg
+  segment hook  parent boom length 30cm radius 2cm limit y -120deg..120deg
+}
+
+pose lift for crane {
+  mast y 30deg
+  boom y -80deg
+  hook y 60deg
+}
+
+script lifting for crane {
+  fps 30
+  key rest then 29
+  key lift then 29
+  key rest
+}
+
+tracker rig_suit for crane {
+  calibration "rig.json"
+  rate 120Hz
+  led 50 51 52 -> base
+  led 40 41 42 -> mast
+  led 7 9 -> boom
+  led 100 101 102 103 -> hook
+}
+
+tracker suit for human {
+  led 1 2 3 -> left_forearm
+}
+
+tracker lonely for crane {
+  led 5 -> boom
+}
+
+scene works {
+  fps 30
+  frames 0..59
+  figure jib : crane { at 0m 0m 0.2m; play lifting from 0 }
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def crane(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("crane")
+    from marionette_lang.tracking.calibrate import calibrate
+    from marionette_lang.tracking.camera import quantize, save_rig
+
+    rig = default_rig()
+    lights = grid_lights()
+    uv = rig.project(lights)
+    spots = dequantize(quantize(uv + np.random.default_rng(2).normal(0.0, 0.3, uv.shape)))
+    save_rig(folder / "rig.json", calibrate(lights, spots, names=[c.name for c in rig.cameras])[0])
+    (folder / "crane.mar").write_text(CRANE)
+    return folder / "crane.mar"
+
+
+def test_cli_wears_the_trackers_garment_and_the_take_solves(tmp_path: Path, crane: Path) -> None:
+    """`--tracker` sews the tracker's own groups, with its ids, on a class of the user's: the stream
+    carries exactly those LEDs, each group's mean is its segment's distal joint, and the offline
+    pipeline solves the take back to the truth."""
+    from marionette_lang.tracking.pipeline import process, read_rig
+
+    code, received = _cli(tmp_path, str(crane), "--scene", "works", "--tracker", "rig_suit")
+    assert code == 0
+    batch, events = decode_all(received)
+    assert events == []
+    frame = batch.frame(0)
+    assert sorted(int(i) for i in frame.cameras[0]["id"]) == [7, 9, 40, 41, 42, 50, 51, 52, 100, 101, 102, 103]
+    truth = np.load(tmp_path / "truth.npz")
+    diags = Diagnostics()
+    program = compile_path(crane, diags)
+    assert program is not None
+    body = program.scene("works").figures[0].body
+    leds, groups = truth["leds"], truth["led_group"]
+    ends = segment_ends(body, _crane_world(program.scene("works"), truth))[1]
+    for g, seg in enumerate(["base", "mast", "boom", "hook"]):
+        np.testing.assert_allclose(leds[:, groups == g].mean(1), ends[:, body.index(seg)], atol=1e-9)
+    tracker = next(t for t in program.trackers if t.name == "rig_suit")
+    solved = process(batch.codes(), 120.0, tracker, body, read_rig(tracker))
+    skel = skeleton(body)
+    joints = _crane_joints(skel, solved.angles, solved.root_at)
+    error = np.sqrt(np.mean(np.sum((joints - truth["joints"]) ** 2, axis=-1)))
+    print(f"\ncrane through its own tracker's garment: {1e3 * error:.2f} mm joint RMS")
+    assert error <= 0.005, f"{1e3 * error:.1f} mm RMS"
+
+
+@pytest.mark.parametrize(("tracker", "message"), [
+    ("rig_sut", "no tracker `rig_sut`; did you mean `rig_suit`"),
+    ("suit", "tracker `suit` is for class human; figure `jib` is a crane"),
+    ("lonely", "a group of one LED"),
+])
+def test_cli_refuses_a_garment_it_cannot_sew(tmp_path: Path, crane: Path, tracker: str, message: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    code, received = _cli(tmp_path, str(crane), "--scene", "works", "--tracker", tracker)
+    assert code == 1 and received == b""
+    assert message in capsys.readouterr().out
+
+
+def test_a_body_with_only_some_human_names_gets_every_segment(tmp_path: Path) -> None:
+    """Not std.human (a BVH import may call one joint `head`): a group on every segment with length."""
+    path = tmp_path / "neck.mar"
+    path.write_text("marionette 1\nclass neck {\n  segment base parent root length 0cm\n"
+                    "  segment stalk parent base length 40cm\n  segment head parent stalk length 20cm\n}\n")
+    diags = Diagnostics()
+    program = compile_path(path, diags)
+    assert program is not None, [diags.render(d) for d in diags.items]
+    body = program.bodies[0]
+    assert [body.names[s] for s in garment(body).groups] == ["stalk", "head"]  # not base: no length
+
+
+def _crane_world(scene: Scene, truth: np.lib.npyio.NpzFile) -> np.ndarray:
+    from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms
+
+    fig = scene.figures[0]
+    skel = skeleton(fig.body)
+    angles = truth["angles"]
+    root_at = truth["joints"][:, 0] - np.array(fig.at)
+    return world_transforms(skel, local_transforms(skel, joint_angles(skel, angles), root_at),
+                            placement_matrix(fig.at, fig.facing))
+
+
+def _crane_joints(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) -> np.ndarray:
+    from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
+
+    return world_transforms(skel, local_transforms(skel, joint_angles(skel, angles), root_at))[..., :3, 3]

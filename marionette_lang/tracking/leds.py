@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body
+from marionette_lang.compiler.ir import Body, Tracker
 from marionette_lang.runtime.skeleton import skeleton
 
 # std.human's segments whose distal joint carries a group: shoulders, elbows, wrists, knuckles, hips,
@@ -33,17 +33,23 @@ CHUNK = 64  # frames per occlusion batch: keeps (C, chunk, L, S) temporaries sma
 
 @dataclass(frozen=True, eq=False)
 class Garment:
-    """LED ids 0..N-1 in group order; `segment` (N,) each LED's segment index, `angle` (N,) its place
-    around the axis (radians), `groups` the segment index of each group."""
+    """LEDs in group order; `segment` (N,) each LED's segment index, `angle` (N,) its place around the
+    axis (radians), `groups` the segment index of each group, `ids` (N,) the protocol id each LED is
+    sent as (None: 0..N-1)."""
 
     groups: np.ndarray  # (G,) segment index
     segment: np.ndarray  # (N,) segment index of each LED
     group: np.ndarray  # (N,) group index of each LED
     angle: np.ndarray  # (N,) radians around the segment's axis, measured from its local x
+    ids: np.ndarray | None = None  # (N,) protocol ids, distinct, 0..127
 
     @property
     def size(self) -> int:
         return len(self.segment)
+
+    @property
+    def led_ids(self) -> np.ndarray:
+        return np.arange(self.size, dtype=np.int64) if self.ids is None else self.ids
 
 
 def garment(body: Body, segments: tuple[str, ...] | None = None, per_group: int = PER_GROUP) -> Garment:
@@ -51,15 +57,34 @@ def garment(body: Body, segments: tuple[str, ...] | None = None, per_group: int 
     non-zero length). The k-th LED of n sits at 2 pi k / n from the segment's local +x."""
     if not 2 <= per_group <= 3:
         raise ValueError("a group has 2 or 3 LEDs")
-    names = [s.name for s in body.segments]
-    chosen = segments or tuple(n for n in HUMAN_SEGMENTS if n in names)
-    if not chosen:
-        chosen = tuple(s.name for s in body.segments if s.length > 0)
+    names = set(body.names)
+    human = all(n in names for n in HUMAN_SEGMENTS)  # std.human or a class extending it
+    chosen = segments or (HUMAN_SEGMENTS if human else tuple(s.name for s in body.segments if s.length > 0))
     groups = np.array([body.index(n) for n in chosen], dtype=np.int64)
     if len(groups) * per_group > 128:
         raise ValueError(f"{len(groups) * per_group} LEDs do not fit the protocol's 128 ids")
     angle = np.tile(2 * np.pi * np.arange(per_group) / per_group, len(groups))  # tracking.groups' convention
     return Garment(groups, np.repeat(groups, per_group), np.repeat(np.arange(len(groups)), per_group), angle)
+
+
+def worn(tracker: Tracker, body: Body) -> Garment:
+    """The garment a tracker declares, on a figure's body (`simulate --tracker`): each `led` line a group
+    on its segment, its LEDs sent with the ids written there, the k-th of n at 2 pi k / n (the convention
+    the solver assumes, docs/solving-takes.md)."""
+    groups = tracker.groups
+    ids = [i for g in groups for i in g.ids]
+    if len(ids) > 128:
+        raise ValueError(f"tracker `{tracker.name}` binds {len(ids)} LEDs; the protocol carries at most 128")
+    single = next((g for g in groups if len(g.ids) < 2), None)
+    if single is not None:
+        raise ValueError(f"tracker `{tracker.name}`: `led {single.ids[0]} -> {body.names[single.segment]}` is a "
+                         "group of one LED, which the solver takes to be on the joint itself; the simulator "
+                         "sews LEDs on the limb's surface, so give each group 2 or more")
+    count = [len(g.ids) for g in groups]
+    at = np.array([g.segment for g in groups], dtype=np.int64)
+    angle = np.concatenate([2 * np.pi * np.arange(n) / n for n in count]) if groups else np.zeros(0)
+    return Garment(at, np.repeat(at, count), np.repeat(np.arange(len(groups)), count), angle,
+                   np.array(ids, dtype=np.int64))
 
 
 def segment_ends(body: Body, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ import argparse
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,8 +21,11 @@ from marionette_lang.runtime.fk import joint_angles, local_transforms, placement
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.skeleton import skeleton
 from marionette_lang.tracking.camera import MISSING, Rig, default_rig, quantize
-from marionette_lang.tracking.leds import Garment, garment, led_positions, visible
+from marionette_lang.tracking.leds import Garment, garment, led_positions, visible, worn
 from marionette_lang.tracking.protocol import BAUD, MAX_SAMPLES, SYNC, VERSION, Frame, crc16, encode_frame
+
+if TYPE_CHECKING:
+    from marionette_lang.compiler import Program
 
 
 @dataclass(frozen=True, eq=False)
@@ -83,7 +86,7 @@ def simulate_frames(scene: Scene, figure: Figure | str | None = None, rate: floa
     seen = visible(fig.body, world, eyes, wear, occlusion)
     codes = film(points, seen, rig, noise, dropout, np.random.default_rng(seed))
     seconds_k = np.arange(len(t)) / rate
-    data = encode_stream(np.arange(len(t)), np.round(seconds_k * 1e6).astype(np.int64), codes)
+    data = encode_stream(np.arange(len(t)), np.round(seconds_k * 1e6).astype(np.int64), codes, wear.led_ids)
     truth = Truth(seconds_k, world[..., :3, 3], seg_angles, points, wear.segment, wear.group, seen, codes,
                   tuple(s.name for s in fig.body.segments), skel.paths)
     return data, truth
@@ -115,9 +118,10 @@ def grid_frames(rate: float = 120.0, noise: float = 0.5, dropout: float = 0.0, s
     return b"".join(frames), truth
 
 
-def encode_stream(number: np.ndarray, time_us: np.ndarray, codes: np.ndarray) -> bytes:
-    """Frames of one layout at once: codes (C, F, N, 2), ids 0..N-1 in every camera; the same bytes
-    as `encode_frame` of each frame (a test checks it), with only the CRC taken frame by frame."""
+def encode_stream(number: np.ndarray, time_us: np.ndarray, codes: np.ndarray, ids: np.ndarray | None = None) -> bytes:
+    """Frames of one layout at once: codes (C, F, N, 2), sample k sent as LED `ids[k]` (default k) in
+    every camera; the same bytes as `encode_frame` of each frame (a test checks it), with only the CRC
+    taken frame by frame."""
     cams, count, leds = codes.shape[:3]
     layout = np.dtype([("sync", "S2"), ("version", "u1"), ("length", "<u2"), ("cameras", "u1"), ("number", "<u4"),
                        ("time", "<u8"), ("counts", "u1", (cams,)), ("words", "<u4", (cams * leds,)),
@@ -128,7 +132,7 @@ def encode_stream(number: np.ndarray, time_us: np.ndarray, codes: np.ndarray) ->
     c = np.moveaxis(codes, 0, 1).astype(np.uint32)  # (F, C, N, 2)
     unseen = (np.moveaxis(codes, 0, 1) == MISSING).any(-1)
     c[unseen] = 0
-    ids = np.arange(leds, dtype=np.uint32)
+    ids = np.arange(leds, dtype=np.uint32) if ids is None else np.asarray(ids, dtype=np.uint32)
     out["words"] = (ids | unseen.astype(np.uint32) << 7 | c[..., 0] << 8 | c[..., 1] << 20).reshape(count, -1)
     raw = out.view(np.uint8).reshape(count, layout.itemsize)
     out["crc"] = [crc16(row) for row in raw[:, :-2]]
@@ -194,6 +198,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("file", type=Path, metavar="FILE", nargs="?")
     p.add_argument("--scene", metavar="NAME")
     p.add_argument("--figure", metavar="NAME")
+    p.add_argument("--tracker", metavar="NAME", help="wear this tracker's garment: its LED groups and ids "
+                   "(default: the built-in garment, docs/simulate.md)")
     p.add_argument("--port", required=True, metavar="URL", help="pyserial URL: a device path, socket://, loop://")
     p.add_argument("--rate", type=_rate, default=120.0, metavar="HZ", help="frames a second (default 120Hz)")
     p.add_argument("--noise", type=float, default=0.5, metavar="UNITS", help="sensor noise sigma (default 0.5)")
@@ -209,6 +215,24 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return p
 
 
+def tracker_garment(program: Program, scene: Scene, figure: str | None, name: str) -> Garment:
+    """The garment tracker `name` declares, on the figure to be filmed (its class, or one it extends)."""
+    from marionette_lang.compiler.names import did_you_mean
+    from marionette_lang.tracking.live import bind
+
+    tracker = next((t for t in program.trackers if t.name == name), None)
+    if tracker is None:
+        names = [t.name for t in program.trackers]
+        raise ValueError(f"no tracker `{name}`; " + (did_you_mean(name, names) or
+                                                      (f"trackers: {', '.join(names)}" if names else "declare one")))
+    fig = pick_figure(scene, figure)
+    if tracker.class_name not in fig.body.lineage:
+        raise ValueError(f"tracker `{name}` is for class {tracker.class_name}; figure `{fig.name}` is a "
+                         f"{fig.body.class_name}")
+    own = next(b for b in program.bodies if b.name == tracker.class_name)
+    return worn(bind(tracker, own, fig.body), fig.body)
+
+
 def run_simulate(args: argparse.Namespace) -> int:
     """Build the stream, write the truth, then send it; 0 on success, 1 on input errors, 2 on port errors."""
     import serial
@@ -216,20 +240,22 @@ def run_simulate(args: argparse.Namespace) -> int:
     if args.grid:
         data, truth = grid_frames(args.rate, args.noise, args.dropout, args.seed, args.cycles)
     else:
-        from marionette_lang.cli import load_scene
+        from marionette_lang.cli import load_program
         from marionette_lang.compiler.diagnostics import Diagnostics
 
         if args.file is None:
             print("error: simulate needs FILE (or --grid)")
             return 1
         diags = Diagnostics()
-        scene = load_scene(args, diags)
+        loaded = load_program(args, diags)
         diags.print()
-        if scene is None:
+        if loaded is None:
             return 1
+        program, scene = loaded
         try:
+            wear = None if args.tracker is None else tracker_garment(program, scene, args.figure, args.tracker)
             data, truth = simulate_frames(scene, args.figure, args.rate, args.noise, args.occlusion, args.dropout,
-                                          args.seed)
+                                          args.seed, wear=wear)
         except ValueError as exc:
             print(f"error: {exc}")
             return 1
