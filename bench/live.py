@@ -139,6 +139,8 @@ def recorder(t: Take) -> Reader:
     `on_frames` hook queueing for a `LiveTake`, whose thread solves and reports each frame's angles
     through `on_solved`."""
 
+    solver = LiveSolver(t.tracker, t.body, t.rig)  # before the session freezes the heap, as record_cli builds it
+
     def read(device: str, n: int, done: np.ndarray, writer_gone: Callable[[], bool]) -> None:
         def solved(numbers: np.ndarray, _angles: np.ndarray, _root_at: np.ndarray) -> None:
             now = time.perf_counter_ns()
@@ -151,7 +153,7 @@ def recorder(t: Take) -> Reader:
                 gone.append(time.monotonic())
             return bool((done >= 0).all()) or bool(gone and time.monotonic() - gone[0] > 1.0)
 
-        live = LiveTake(LiveSolver(t.tracker, t.body, t.rig), on_solved=solved).start()
+        live = LiveTake(solver, on_solved=solved).start()
         out = work_dir("live") / "recorded.mtake"
         try:
             record(device, out, t.tracker.name, reconnect=False, on_frames=live.feed, status=None, live=live,
@@ -171,20 +173,21 @@ def session(frames: list[bytes], reader: Reader) -> Session:
     n, period = len(frames), round(1e9 / RATE)
     done = np.full(n, -1, np.int64)
     master, slave = os.openpty()
-    tty.setraw(slave)
-    start = time.perf_counter_ns() + 300_000_000  # CLOCK_MONOTONIC: the writer's clock too
-    job = work_dir("live") / "frames.pickle"
-    job.write_bytes(pickle.dumps((frames, [wire_ns(f) for f in frames], start, period)))
-    gc.collect()
-    gc.freeze()
-    writer = subprocess.Popen([sys.executable, "-I", "-c", WRITER, str(master), str(job)], pass_fds=(master,),
-                              stdout=subprocess.PIPE, text=True)
+    writer: subprocess.Popen[str] | None = None
     try:
-        reader(os.ttyname(slave), n, done, lambda: writer.poll() is not None)
+        tty.setraw(slave)
+        start = time.perf_counter_ns() + 300_000_000  # CLOCK_MONOTONIC: the writer's clock too
+        job = work_dir("live") / "frames.pickle"
+        job.write_bytes(pickle.dumps((frames, [wire_ns(f) for f in frames], start, period)))
+        gc.collect()
+        gc.freeze()
+        writer = subprocess.Popen([sys.executable, "-I", "-c", WRITER, str(master), str(job)], pass_fds=(master,),
+                                  stdout=subprocess.PIPE, text=True)
+        reader(os.ttyname(slave), n, done, lambda: writer is not None and writer.poll() is not None)
         stamps = writer.communicate(timeout=60)[0].split()
     finally:
         gc.unfreeze()
-        if writer.poll() is None:
+        if writer is not None and writer.poll() is None:
             writer.kill()
             writer.wait()
         os.close(master)

@@ -90,3 +90,16 @@ def test_an_exception_inside_still_resumes() -> None:
     with pytest.raises(RuntimeError), paused():
         raise RuntimeError("boom")
     assert gc.isenabled()
+
+
+def test_compile_path_resumes_the_collector_when_a_stage_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    import marionette_lang.compiler.declarations as declarations
+
+    def broken(*_: object) -> None:
+        raise RuntimeError("a stage broke")
+
+    gc.enable()
+    monkeypatch.setattr(declarations, "collect", broken)
+    with pytest.raises(RuntimeError, match="a stage broke"):
+        compile_path(EXAMPLES[0], Diagnostics())
+    assert gc.isenabled()

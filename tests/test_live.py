@@ -334,6 +334,23 @@ def test_the_live_thread_solves_every_frame_and_goes_on_past_lost_ones(setup: Se
     assert re.match(r"live \d+\.\d Hz, \d+\.\d ms a frame, lag 4\.\d frames", take.status())
 
 
+def test_a_failing_on_solved_hook_is_its_own_failure(setup: Setup) -> None:
+    """The client's error is reported once as the hook's; every frame still counts as solved, and the
+    pose is published."""
+    def hook(*_: object) -> None:
+        raise RuntimeError("client gone")
+
+    take = LiveTake(setup.solver(), on_solved=hook).start()
+    for k in range(0, 30, 3):
+        take.feed(decode_all(setup.data[sum(frame_sizes(setup.data)[:k]):sum(frame_sizes(setup.data)[:k + 3])])[0])
+        time.sleep(0.001)
+    take.stop(PATIENCE)
+    (message,) = take.messages()
+    assert "the on_solved hook failed (RuntimeError: client gone)" in message
+    assert take.solved + take.skipped == 30 and take.failed == 0
+    assert take.pose is not None and take.pose[2] == 29
+
+
 def test_a_failing_solve_is_reported_once_and_the_next_frames_are_solved(setup: Setup) -> None:
     batch = decode_all(setup.data)[0]
     take = LiveTake(setup.solver()).start()

@@ -315,6 +315,7 @@ def test_cli_writes_the_stream_and_the_truth(tmp_path: Path, source: Path) -> No
     assert truth["joints"].shape[:2] == (len(batch), len(truth["joint_paths"]))
     assert truth["angles"].shape == (len(batch), len(truth["segments"]), 3)
     assert truth["leds"].shape == (len(batch), len(truth["led_segment"]), 3)
+    assert truth["led_ids"].tolist() == list(range(len(truth["led_segment"])))  # the built-in garment
 
 
 def test_cli_grid(tmp_path: Path) -> None:
@@ -400,6 +401,7 @@ def test_cli_wears_the_trackers_garment_and_the_take_solves(tmp_path: Path, cran
     frame = batch.frame(0)
     assert sorted(int(i) for i in frame.cameras[0]["id"]) == [7, 9, 40, 41, 42, 50, 51, 52, 100, 101, 102, 103]
     truth = np.load(tmp_path / "truth.npz")
+    assert truth["led_ids"].tolist() == [50, 51, 52, 40, 41, 42, 7, 9, 100, 101, 102, 103]  # column k's id
     diags = Diagnostics()
     program = compile_path(crane, diags)
     assert program is not None

@@ -25,12 +25,12 @@ def paused() -> Iterator[None]:
     """Automatic collection off for the block; re-entrant, and the collector is turned back on only
     if it was on when the first block began."""
     global _depth, _resume
-    with _lock:
-        if _depth == 0:
-            _resume = gc.isenabled()
-            gc.disable()
-        _depth += 1
     try:
+        with _lock:  # counted before the collector is touched: an interrupt anywhere here still resumes it
+            _depth += 1
+            if _depth == 1:
+                _resume = gc.isenabled()
+                gc.disable()
         yield
     finally:
         with _lock:

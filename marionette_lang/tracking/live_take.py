@@ -39,6 +39,7 @@ class LiveTake:
         self.most = max(1, round(behind * solver.rate))
         self.pose: tuple[np.ndarray, np.ndarray, int] | None = None  # angles, root_at, frame number
         self.solved = self.skipped = self.failed = 0
+        self._hook_failed = False
         self._queue: deque[FrameBatch] = deque()  # append and popleft are atomic: no lock
         self._said: deque[str] = deque()
         self._wake, self._stop = threading.Event(), threading.Event()
@@ -109,14 +110,25 @@ class LiveTake:
                 self.solver.skip(int(lost[a]))
                 angles, root_at = self.solver.steps(codes[a:b])
                 self.solved += b - a
-                if self.on_solved is not None:
-                    self.on_solved(numbers[a:b], angles, root_at)
+                self._report(numbers[a:b], angles, root_at)
             self.pose = (angles[-1], root_at[-1], int(numbers[-1]))
             self.solver.settle()  # the next frame's offsets, now that the pose is out
         except Exception as exc:  # any failure: reported once; the recording goes on
             self.failed += count
             if self.failed == count:
                 self.say(f"live solve failed ({type(exc).__name__}: {exc}); recording on, trying the next frames")
+
+    def _report(self, numbers: np.ndarray, angles: np.ndarray, root_at: np.ndarray) -> None:
+        """`on_solved`, whose failure is its own: reported once, and neither the solve nor the pose
+        published after it is undone."""
+        if self.on_solved is None:
+            return
+        try:
+            self.on_solved(numbers, angles, root_at)
+        except Exception as exc:
+            if not self._hook_failed:
+                self.say(f"the on_solved hook failed ({type(exc).__name__}: {exc}); solving on")
+            self._hook_failed = True
 
     def _lost(self, numbers: np.ndarray) -> np.ndarray:
         """Frames lost before each frame (the 32-bit counter wraps); -1 drops a repeat, and a number

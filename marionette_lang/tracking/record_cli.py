@@ -75,6 +75,7 @@ def run_record(args: argparse.Namespace) -> int:
     # Everything made so far (modules, the compiled scene, the solver, a preview's VTK objects) lives as
     # long as the take: frozen, the collector's passes during it skip them. Unfrozen, one full pass
     # over them stalled the live solve by some 50 ms, six frames at 120 Hz (docs/recording.md).
+    gc.collect()  # what is garbage already goes first: frozen, it would never be freed
     gc.freeze()
     try:
         if take is not None:
@@ -84,6 +85,7 @@ def run_record(args: argparse.Namespace) -> int:
         print(f"marionette record: error: {exc}", file=sys.stderr)
         return INPUT_ERROR
     finally:
+        gc.unfreeze()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if take is not None:

@@ -42,12 +42,14 @@ class Truth:
     codes: np.ndarray  # (C, F, N, 2) what was sent, MISSING where unseen
     segments: tuple[str, ...] = ()
     joint_paths: tuple[str, ...] = ()
+    led_ids: np.ndarray | None = None  # (N,) the protocol id each LED was sent as (None: 0..N-1)
 
     def save(self, path: Path) -> None:
         """The truth file (docs/simulate.md): plain arrays, names as unicode arrays."""
+        ids = np.arange(self.leds.shape[1]) if self.led_ids is None else self.led_ids
         np.savez_compressed(Path(path), format=np.array("marionette-truth"), version=np.array(1), time=self.time,
                             joints=self.joints, angles=self.angles, leds=self.leds, led_segment=self.led_segment,
-                            led_group=self.led_group, visible=self.visible, codes=self.codes,
+                            led_group=self.led_group, led_ids=ids, visible=self.visible, codes=self.codes,
                             segments=np.array(self.segments, dtype=str),
                             joint_paths=np.array(self.joint_paths, dtype=str))
 
@@ -88,7 +90,7 @@ def simulate_frames(scene: Scene, figure: Figure | str | None = None, rate: floa
     seconds_k = np.arange(len(t)) / rate
     data = encode_stream(np.arange(len(t)), np.round(seconds_k * 1e6).astype(np.int64), codes, wear.led_ids)
     truth = Truth(seconds_k, world[..., :3, 3], seg_angles, points, wear.segment, wear.group, seen, codes,
-                  tuple(s.name for s in fig.body.segments), skel.paths)
+                  tuple(s.name for s in fig.body.segments), skel.paths, wear.led_ids)
     return data, truth
 
 
