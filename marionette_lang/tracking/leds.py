@@ -53,8 +53,8 @@ class Garment:
 
 
 def garment(body: Body, segments: tuple[str, ...] | None = None, per_group: int = PER_GROUP) -> Garment:
-    """Groups on the named segments (default: std.human's that the body has, else every segment of
-    non-zero length). The k-th LED of n sits at 2 pi k / n from the segment's local +x."""
+    """Groups on the named segments (default: std.human's when the body has them all, else every
+    segment of non-zero length). The k-th LED of n sits at 2 pi k / n from the segment's local +x."""
     if not 2 <= per_group <= 3:
         raise ValueError("a group has 2 or 3 LEDs")
     names = set(body.names)
