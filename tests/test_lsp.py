@@ -432,3 +432,28 @@ def test_use_outside_the_root_and_the_servers_flag(server: tuple[Client, dict[st
         assert outside.diagnostics(doc, 1) == []
         location = outside.at("textDocument/definition", doc, *position(OUTSIDE, "reach"))
         assert location["uri"] == uri(tmp_path / "shared" / "poses.mar")
+
+
+def test_hover_and_definition_answer_from_the_last_version_that_parsed(server: tuple[Client, dict[str, Any]],
+                                                                        tmp_path: Path) -> None:
+    """Mid-edit the buffer has a syntax error: on the lines left as they were, hover and go-to-definition
+    answer from the last version that parsed, at the places those lines are now; a changed line gets
+    nothing."""
+    client, _ = server
+    doc = client.open(tmp_path / "midedit.mar", SCENE)
+    assert client.diagnostics(doc, 1) == []
+    typing = "marionette 1\nuse std.human\n\n# a new comment line moves everything down\n" + SCENE.split("\n", 2)[2]
+    typing = typing.replace("key rest then 10", "key rest then 10 ]")  # mid-edit: not valid
+    client.notify("textDocument/didChange", {"textDocument": {"uri": doc, "version": 2},
+                                             "contentChanges": [{"text": typing}]})
+    [diag] = client.diagnostics(doc, 2)
+    assert diag["code"] == "E001"
+    line, char = position(typing, "left_arm")
+    hover = client.at("textDocument/hover", doc, line, char + 2)
+    assert "`left_arm`" in hover["contents"]["value"] and "length 30.13cm" in hover["contents"]["value"]
+    assert hover["range"]["start"] == {"line": line, "character": char}  # where it is now, one line down
+    line, char = position(typing, "wave from")
+    location = client.at("textDocument/definition", doc, line, char)
+    assert location["uri"] == doc and location["range"]["start"]["line"] == position(typing, "script wave")[0]
+    line, char = position(typing, "rest then 10 ]")  # the line being edited: no stale answer
+    assert client.at("textDocument/hover", doc, line, char) is None

@@ -6,15 +6,18 @@ import asyncio
 import os
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 from lsprotocol import types
 from pygls.lsp.server import LanguageServer
 
 from marionette_lang import __version__
+from marionette_lang.compiler.diagnostics import Span
 from marionette_lang.lsp.checks import check, to_lsp
 from marionette_lang.lsp.hover import hover
 from marionette_lang.lsp.positions import document_path, from_position, lines_of, shown_file, span_uri, to_range
+from marionette_lang.lsp.stale import LineMap
 from marionette_lang.lsp.symbols import Index, Ref
 
 
@@ -27,6 +30,8 @@ class MarionetteServer(LanguageServer):
         self.pending: dict[str, asyncio.Future[None]] = {}
         self.generation = 0  # bumped by every edit: indexes of older generations are stale
         self.indexes: dict[str, tuple[int, Index]] = {}
+        self.parsed: dict[str, str] = {}  # per document, the text of its last version that parsed
+        self.stale: dict[str, tuple[int, Index]] = {}  # indexes of those texts, as `indexes`
         self.reads: dict[str, set[Path]] = {}  # per document, the files its last check read
         self.allow_outside_root = False  # `marionette lsp --allow-outside-root`
 
@@ -59,6 +64,9 @@ class MarionetteServer(LanguageServer):
         if current is None or current.version != version:
             return  # closed or edited meanwhile: a newer check is on its way
         self.reads[uri] = {shown_file(shown).resolve() for shown in diags.sources}
+        if not any(d.code == "E000" or (d.code == "E001" and d.span is not None
+                                        and shown_file(d.span.path).resolve() == path) for d in diags.items):
+            self.parsed[uri] = text  # this version parsed: hover and definition fall back on it later
         items = to_lsp(diags, path, text, self.workspace.position_codec)
         self.text_document_publish_diagnostics(types.PublishDiagnosticsParams(uri, items, version))
 
@@ -69,11 +77,47 @@ class MarionetteServer(LanguageServer):
             self.indexes[uri] = cached
         return cached[1]
 
-    def lookup(self, uri: str, position: types.Position) -> tuple[Index, Ref | None, list[str]]:
+    def stale_index(self, uri: str) -> tuple[Index, str] | None:
+        """The index of the document's last version that parsed (the other buffers as they are now)."""
+        text = self.parsed.get(uri)
+        if text is None:
+            return None
+        cached = self.stale.get(uri)
+        if cached is None or cached[0] != self.generation:
+            overlay = {**self.overlay(), document_path(uri): text}
+            cached = self.generation, Index(document_path(uri), overlay, self.allow_outside_root)
+            self.stale[uri] = cached
+        return cached[1], text
+
+    def lookup(self, uri: str, position: types.Position) -> Lookup:
+        """What is under the cursor. While the buffer does not parse, the last version that did answers
+        for the lines left as they were (`stale.LineMap`), its spans moved to where they are now."""
         index = self.index(uri)
         lines = lines_of(self.workspace.get_text_document(uri).source)
         line, col = from_position(position, lines, self.workspace.position_codec)
-        return index, index.at(line, col), lines
+        then = None if index.parsed else self.stale_index(uri)
+        if then is None:
+            return Lookup(index, index.at(line, col), lines, None)
+        moves = LineMap(lines_of(then[1]), lines)
+        old = moves.to_old(line)
+        return Lookup(then[0], then[0].at(old, col) if old is not None else None, lines, moves)
+
+
+@dataclass(frozen=True)
+class Lookup:
+    """The index that answers, the name under the cursor, the buffer's lines, and for an answer from
+    the last version that parsed, how its lines moved since."""
+
+    index: Index
+    ref: Ref | None
+    lines: list[str]
+    moves: LineMap | None
+
+    def here(self, span: Span) -> Span | None:
+        """A span of the answering index's, in the current buffer if it lies in this document."""
+        if self.moves is None or span.path != self.index.shown:
+            return span
+        return self.moves.moved(span)
 
 
 server = MarionetteServer()
@@ -102,6 +146,8 @@ def did_close(ls: MarionetteServer, params: types.DidCloseTextDocumentParams) ->
     if pending is not None:
         pending.cancel()
     ls.indexes.pop(uri, None)
+    ls.parsed.pop(uri, None)
+    ls.stale.pop(uri, None)
     ls.edited(uri)
     ls.reads.pop(uri, None)
     ls.text_document_publish_diagnostics(types.PublishDiagnosticsParams(uri, []))
@@ -109,21 +155,28 @@ def did_close(ls: MarionetteServer, params: types.DidCloseTextDocumentParams) ->
 
 @server.feature(types.TEXT_DOCUMENT_HOVER)
 def on_hover(ls: MarionetteServer, params: types.HoverParams) -> types.Hover | None:
-    index, ref, lines = ls.lookup(params.text_document.uri, params.position)
-    text = hover(index, ref) if ref is not None else None
-    if ref is None or text is None:
+    found = ls.lookup(params.text_document.uri, params.position)
+    text = hover(found.index, found.ref) if found.ref is not None else None
+    where = found.here(found.ref.span) if found.ref is not None else None
+    if text is None or where is None:
         return None
     return types.Hover(types.MarkupContent(types.MarkupKind.Markdown, text),
-                       to_range(ref.span, lines, ls.workspace.position_codec))
+                       to_range(where, found.lines, ls.workspace.position_codec))
 
 
 @server.feature(types.TEXT_DOCUMENT_DEFINITION)
 def on_definition(ls: MarionetteServer, params: types.DefinitionParams) -> types.Location | None:
-    index, ref, _ = ls.lookup(params.text_document.uri, params.position)
-    span = index.definition(ref) if ref is not None else None
+    found = ls.lookup(params.text_document.uri, params.position)
+    span = found.index.definition(found.ref) if found.ref is not None else None
     if span is None:
         return None
-    lines = lines_of(index.text(span.path) or "")
+    if span.path == found.index.shown:  # in this document: where it is in the buffer now
+        span = found.here(span)
+        if span is None:
+            return None
+        lines = found.lines
+    else:
+        lines = lines_of(found.index.text(span.path) or "")
     return types.Location(span_uri(span), to_range(span, lines, ls.workspace.position_codec))
 
 

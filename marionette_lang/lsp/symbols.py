@@ -55,6 +55,11 @@ class Index:
         self.bodies = Bodies(self.table, diags)
         self.poses = Poses(self.table, self.bodies, diags, clamp=False)
 
+    @property
+    def parsed(self) -> bool:
+        """Whether the document itself parsed (with a syntax error it has no tree)."""
+        return self.shown in self.files
+
     def text(self, shown: str) -> str | None:
         parsed = self.files.get(shown)
         return parsed.text if parsed else None
