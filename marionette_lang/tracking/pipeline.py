@@ -11,10 +11,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from marionette_lang.compiler.ir import AXES, Body, Tracker
+from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.solve import solve
 from marionette_lang.tracking.camera import Rig, RigError, dequantize, load_rig
@@ -23,6 +25,9 @@ from marionette_lang.tracking.gaps import Anatomy, Chain, FillReport, fill_gaps
 from marionette_lang.tracking.groups import facing_offsets, group_points, layout, pose, world_offsets
 from marionette_lang.tracking.protocol_decode import FrameBatch
 from marionette_lang.tracking.triangulate import reconstruct
+
+if TYPE_CHECKING:
+    from marionette_lang.compiler import Program
 
 MAX_FRAMES = 4_000_000  # about 9 hours at 120 Hz: a longer span of frame numbers is damage, not a take
 NOTICE = np.radians(2.0)  # a solved angle held further than this to its limit is reported
@@ -185,6 +190,17 @@ def _solve(body: Body, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, list
         warnings.append(f"{int((moved > NOTICE).sum())} of {len(angles)} frames were held to the joint limits by "
                         f"more than {np.degrees(NOTICE):.0f} degrees (at most {np.degrees(moved.max()):.1f})")
     return angles, solution.root_at, warnings
+
+
+def named_tracker(program: Program, name: str) -> tuple[Tracker, Body]:
+    """Tracker `name` of a compiled program, and the class it is written for (`solve`, `record` and
+    `simulate --tracker` look trackers up alike); PipelineError naming the ones there are."""
+    tracker = next((t for t in program.trackers if t.name == name), None)
+    if tracker is None:
+        names = [t.name for t in program.trackers]
+        hint = did_you_mean(name, names) or (f"trackers: {', '.join(names)}" if names else "declare one")
+        raise PipelineError(f"no tracker `{name}`; {hint}")
+    return tracker, next(b for b in program.bodies if b.name == tracker.class_name)
 
 
 def read_rig(tracker: Tracker) -> Rig:

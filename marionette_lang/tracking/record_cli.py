@@ -110,10 +110,9 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
     """(LiveTake, the figure performed, the scene) for --scene, or the exit status after an error."""
     from marionette_lang.compiler import compile_path
     from marionette_lang.compiler.diagnostics import Diagnostics
-    from marionette_lang.compiler.names import did_you_mean
     from marionette_lang.tracking.live import LiveSolver, bind
     from marionette_lang.tracking.live_take import LiveTake
-    from marionette_lang.tracking.pipeline import PipelineError, read_rig
+    from marionette_lang.tracking.pipeline import PipelineError, named_tracker, read_rig
 
     diags = Diagnostics()
     program = compile_path(args.file, diags, scene=args.scene)
@@ -121,11 +120,10 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
     if program is None:
         return INPUT_ERROR
     scene = program.scene(args.scene)
-    tracker = next((t for t in program.trackers if t.name == args.tracker), None)
-    if tracker is None:
-        names = [t.name for t in program.trackers]
-        hint = did_you_mean(args.tracker, names) or (f"trackers: {', '.join(names)}" if names else "declare one")
-        print(f"{args.file}: error: no tracker `{args.tracker}` for --scene; {hint}", file=sys.stderr)
+    try:
+        tracker, own = named_tracker(program, args.tracker)
+    except PipelineError as exc:
+        print(f"{args.file}: error: {exc} (for --scene)", file=sys.stderr)
         return INPUT_ERROR
     ours = [f for f in scene.figures if tracker.class_name in f.body.lineage]
     figure = next((f for f in ours if f.name == args.figure), None) if args.figure else next(iter(ours), None)
@@ -135,7 +133,6 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
         print(f"{args.file}: error: scene `{scene.name}` has no {which} of class {tracker.class_name} (tracker "
               f"`{tracker.name}`'s); figures of that class: {names}", file=sys.stderr)
         return INPUT_ERROR
-    own = next(b for b in program.bodies if b.name == tracker.class_name)
     try:
         solver = LiveSolver(bind(tracker, own, figure.body), figure.body, read_rig(tracker))
     except PipelineError as exc:

@@ -219,19 +219,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def tracker_garment(program: Program, scene: Scene, figure: str | None, name: str) -> Garment:
     """The garment tracker `name` declares, on the figure to be filmed (its class, or one it extends)."""
-    from marionette_lang.compiler.names import did_you_mean
     from marionette_lang.tracking.live import bind
+    from marionette_lang.tracking.pipeline import named_tracker
 
-    tracker = next((t for t in program.trackers if t.name == name), None)
-    if tracker is None:
-        names = [t.name for t in program.trackers]
-        raise ValueError(f"no tracker `{name}`; " + (did_you_mean(name, names) or
-                                                      (f"trackers: {', '.join(names)}" if names else "declare one")))
+    tracker, own = named_tracker(program, name)  # PipelineError is a ValueError
     fig = pick_figure(scene, figure)
     if tracker.class_name not in fig.body.lineage:
         raise ValueError(f"tracker `{name}` is for class {tracker.class_name}; figure `{fig.name}` is a "
                          f"{fig.body.class_name}")
-    own = next(b for b in program.bodies if b.name == tracker.class_name)
     return worn(bind(tracker, own, fig.body), fig.body)
 
 

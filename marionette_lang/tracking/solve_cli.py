@@ -29,9 +29,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run_solve(args: argparse.Namespace) -> int:
     from marionette_lang.compiler import compile_path
     from marionette_lang.compiler.diagnostics import Diagnostics
-    from marionette_lang.compiler.names import did_you_mean
     from marionette_lang.interchange.take import Take, save_take
-    from marionette_lang.tracking.pipeline import PipelineError, process_take
+    from marionette_lang.tracking.pipeline import PipelineError, named_tracker, process_take
 
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
@@ -41,13 +40,11 @@ def run_solve(args: argparse.Namespace) -> int:
     diags.print()
     if program is None:
         return INPUT_ERROR
-    tracker = next((t for t in program.trackers if t.name == args.tracker), None)
-    if tracker is None:
-        names = [t.name for t in program.trackers]
-        hint = did_you_mean(args.tracker, names) or (f"trackers: {', '.join(names)}" if names else "")
-        print(f"{args.file}: error: no tracker `{args.tracker}`" + (f"; {hint}" if hint else ""), file=sys.stderr)
+    try:
+        tracker, body = named_tracker(program, args.tracker)
+    except PipelineError as exc:
+        print(f"{args.file}: error: {exc}", file=sys.stderr)
         return INPUT_ERROR
-    body = next(b for b in program.bodies if b.name == tracker.class_name)
     try:
         out = process_take(args.take, tracker, body)
     except PipelineError as exc:
