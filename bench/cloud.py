@@ -16,8 +16,8 @@ import numpy as np
 
 from bench.timing import Row, Timing, fmt_s, measure, samples_text, work_dir
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Figure
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Figure
 from marionette_lang.runtime.cloud import ellipsoids, sample
 from marionette_lang.runtime.evaluate import figure_cloud
 from marionette_lang.runtime.skeleton import skeleton

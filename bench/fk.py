@@ -14,7 +14,7 @@ import numpy as np
 from bench.large_scene import FRAMES, source
 from bench.timing import Row, Timing, fmt_s, measure, samples_text, work_dir
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.skeleton import Skeleton, skeleton

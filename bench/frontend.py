@@ -20,8 +20,8 @@ from bench.machine import ROOT
 from bench.timing import Row, fmt_s, interleaved, samples_text, work_dir
 from marionette_lang.compiler import compile_path
 from marionette_lang.compiler.collector import paused
-from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.source import STD_DIR
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.grammar import GRAMMAR, parse, parser, reference_parser
 
 POSES = 2_000

@@ -22,7 +22,7 @@ from pxr import Sdf, Vt
 from bench.timing import Row, fmt_s, interleaved, samples_text, work_dir
 from marionette_lang import cli
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.skeleton import skeleton
 
 FIGURES = 10

@@ -31,12 +31,12 @@ import serial
 
 from bench.timing import Row, Timing, work_dir
 from bench.tracked import RATE, Take, take
-from marionette_lang.tracking.live import LiveSolver
-from marionette_lang.tracking.live_take import LiveTake
-from marionette_lang.tracking.protocol import BAUD
-from marionette_lang.tracking.protocol_decode import Decoder
-from marionette_lang.tracking.record import record
-from marionette_lang.tracking.simulate import frame_sizes
+from marionette_lang.tracking.simulator.simulate import frame_sizes
+from marionette_lang.tracking.solving.live import LiveSolver
+from marionette_lang.tracking.solving.live_take import LiveTake
+from marionette_lang.tracking.wire.decode import Decoder
+from marionette_lang.tracking.wire.protocol import BAUD
+from marionette_lang.tracking.wire.record import record
 
 TARGET_P99 = 10e-3  # seconds
 ROUNDS = 2

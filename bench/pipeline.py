@@ -17,10 +17,10 @@ import numpy as np
 
 from bench.timing import Row, Timing, fmt_s, measure, samples_text
 from bench.tracked import DROPOUT, RATE, SECONDS, group_truth, take
-from marionette_lang.tracking.camera import dequantize
-from marionette_lang.tracking.pipeline import Processed, process, regular
-from marionette_lang.tracking.protocol_decode import decode_all
-from marionette_lang.tracking.triangulate import reconstruct
+from marionette_lang.tracking.optics.camera import dequantize
+from marionette_lang.tracking.optics.triangulate import reconstruct
+from marionette_lang.tracking.solving.pipeline import Processed, process, regular
+from marionette_lang.tracking.wire.decode import decode_all
 
 TARGET = 2_000.0  # body-frames a second
 ROUNDS = 5

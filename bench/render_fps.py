@@ -69,7 +69,7 @@ scene cloud100k {{
 
 def _scene():  # type: ignore[no-untyped-def]
     from marionette_lang.compiler import compile_path
-    from marionette_lang.compiler.diagnostics import Diagnostics
+    from marionette_lang.core.diagnostics import Diagnostics
 
     path = work_dir("render") / "cloud100k.mar"
     if not path.exists() or path.read_text(encoding="utf-8") != SOURCE:

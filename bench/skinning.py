@@ -28,7 +28,7 @@ from bench.cloud import THESIS
 from bench.timing import Row, Timing, fmt_s, measure, samples_text, work_dir
 from marionette_lang import cli
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.evaluate import figure_cloud, pose_figure
 from marionette_lang.runtime.skinning import pose_points
 

@@ -22,12 +22,12 @@ import numpy as np
 
 from bench.timing import Row, Timing, fmt_s, measure, samples_text, work_dir
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
 from marionette_lang.runtime.solve import solve, steps_for
-from marionette_lang.runtime.solve_plan import FIXED, HINGE, ORIENTED, REST, Step
+from marionette_lang.runtime.solve.plan import FIXED, HINGE, ORIENTED, REST, Step
 
 FRAMES = 100_000
 SLICE = 2_000  # frames the naive loop runs on

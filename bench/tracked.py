@@ -17,12 +17,12 @@ import numpy as np
 
 from bench.timing import work_dir
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, LedGroup, Tracker
-from marionette_lang.tracking.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.camera import Rig, default_rig, dequantize, quantize
-from marionette_lang.tracking.leds import Garment, garment
-from marionette_lang.tracking.simulate import Truth, simulate_frames
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, LedGroup, Tracker
+from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
+from marionette_lang.tracking.optics.camera import Rig, default_rig, dequantize, quantize
+from marionette_lang.tracking.simulator.leds import Garment, garment
+from marionette_lang.tracking.simulator.simulate import Truth, simulate_frames
 
 RATE = 120.0
 SECONDS = 10.0

@@ -11,14 +11,15 @@ import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
-from marionette_lang import __version__
-from marionette_lang.compiler import Program, compile_path, memory_budget_from_env
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Scene
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang import __version__, compiler
+from marionette_lang.compiler import compile_path, memory_budget_from_env
 from marionette_lang.compiler.styles import max_points_from_env
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Program, Scene
+from marionette_lang.core.names import did_you_mean
+from marionette_lang.core.outputs import writable_folder
 from marionette_lang.interchange.bvh_import import UNITS
-from marionette_lang.outputs import writable_folder
+from marionette_lang.tracking import RECORDINGS
 
 OK, INPUT_ERROR, USAGE, INTERNAL = 0, 1, 2, 3
 
@@ -117,10 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
     prev.add_argument("--scene", metavar="NAME")
     prev.add_argument("--clamp", action="store_true")
     prev.add_argument("--watch", action="store_true", help="recompile on save, keeping camera and frame")
-    from marionette_lang.tracking.calibrate_cli import add_parser as calibrate_parser
-    from marionette_lang.tracking.record_cli import add_parser as record_parser
-    from marionette_lang.tracking.simulate import add_parser as simulate_parser
-    from marionette_lang.tracking.solve_cli import add_parser as solve_parser
+    from marionette_lang.commands.calibrate import add_parser as calibrate_parser
+    from marionette_lang.commands.record import add_parser as record_parser
+    from marionette_lang.commands.solve import add_parser as solve_parser
+    from marionette_lang.tracking.simulator.simulate import add_parser as simulate_parser
 
     simulate_parser(sub)
     record_parser(sub)
@@ -151,7 +152,8 @@ def _check(args: argparse.Namespace) -> int:
     for path in args.files:
         diags = Diagnostics()
         program = compile_path(path, diags, clamp=args.clamp, memory_budget=args.memory_budget,
-                               max_points=args.max_points, allow_outside_root=args.allow_outside_root)
+                               max_points=args.max_points, allow_outside_root=args.allow_outside_root,
+                               recordings=RECORDINGS)
         diags.print()
         if program is None:
             status = INPUT_ERROR
@@ -183,19 +185,9 @@ def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:
 
 def load_program(args: argparse.Namespace, diags: Diagnostics) -> tuple[Program, Scene] | None:
     """`load_scene`, with the program it came from (its trackers, for `simulate --tracker`)."""
-    program = compile_path(args.file, diags, clamp=args.clamp, scene=args.scene, memory_budget=args.memory_budget,
-                           max_points=args.max_points, allow_outside_root=getattr(args, "allow_outside_root", False))
-    if program is None:
-        return None
-    if args.scene is not None:
-        return program, program.scene(args.scene)
-    if len(program.root_scenes) != 1:
-        names = ", ".join(program.root_scenes)
-        diags.error("E050", f"`{args.file}` has {len(program.root_scenes)} scenes; pick one with --scene NAME"
-                    if program.root_scenes else f"`{args.file}` has no scene to compile", None,
-                    f"scenes: {names}" if names else "add a `scene NAME { ... }` block")
-        return None
-    return program, program.scene(program.root_scenes[0])
+    return compiler.load_program(args.file, diags, scene=args.scene, clamp=args.clamp,
+                                 memory_budget=args.memory_budget, max_points=args.max_points,
+                                 allow_outside_root=getattr(args, "allow_outside_root", False), recordings=RECORDINGS)
 
 
 def _compile(args: argparse.Namespace) -> int:
@@ -251,25 +243,25 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from marionette_lang.tracking.simulate import run_simulate
+    from marionette_lang.tracking.simulator.simulate import run_simulate
 
     return run_simulate(args)
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from marionette_lang.tracking.calibrate_cli import run_calibrate
+    from marionette_lang.commands.calibrate import run_calibrate
 
     return run_calibrate(args)
 
 
 def _solve(args: argparse.Namespace) -> int:
-    from marionette_lang.tracking.solve_cli import run_solve
+    from marionette_lang.commands.solve import run_solve
 
     return run_solve(args)
 
 
 def _record(args: argparse.Namespace) -> int:
-    from marionette_lang.tracking.record_cli import run_record
+    from marionette_lang.commands.record import run_record
 
     return run_record(args)
 

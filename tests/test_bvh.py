@@ -20,10 +20,10 @@ from pxr import Usd, UsdGeom, UsdSkel
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.take import load_take
 from marionette_lang.interchange.bvh import parse_bvh
 from marionette_lang.interchange.bvh_import import identifier, unique
-from marionette_lang.interchange.take import load_take
 
 TESTS = Path(__file__).resolve().parent
 FIXTURES = TESTS / "fixtures" / "bvh"

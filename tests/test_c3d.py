@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from marionette_lang.cli import main
-from marionette_lang.interchange.take import load_take
+from marionette_lang.core.take import load_take
 
 VICON = Path(__file__).resolve().parent / "data" / "pyomeca" / "markers_analogs.c3d"
 LABELS = ["LASI", " RASI ", "LASI", ""]

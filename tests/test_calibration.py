@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from marionette_lang.tracking.calibrate import (
+from marionette_lang.tracking.optics.calibrate import (
     CalibrationError,
     build_lut,
     calibrate,
@@ -21,7 +21,7 @@ from marionette_lang.tracking.calibrate import (
     dlt,
     grid_lights,
 )
-from marionette_lang.tracking.camera import (
+from marionette_lang.tracking.optics.camera import (
     MISSING,
     SENSOR_MAX,
     Camera,
@@ -35,7 +35,7 @@ from marionette_lang.tracking.camera import (
     save_rig,
     to_json,
 )
-from marionette_lang.tracking.triangulate import reconstruct, triangulate
+from marionette_lang.tracking.optics.triangulate import reconstruct, triangulate
 
 NOISE = 0.3  # sensor units per axis, before 12-bit quantization adds its own 0.29
 TRUTH = default_rig()
@@ -358,9 +358,9 @@ def test_calibrate_command_recovers_the_simulated_rig(tmp_path) -> None:
     """simulate --grid's frames in a recorded take -> `marionette calibrate` -> rig.json: the
     cameras come back where the simulator put them, within the report's reprojection bound."""
     from marionette_lang.cli import main
-    from marionette_lang.tracking.camera import default_rig, load_rig
-    from marionette_lang.tracking.mtake import MtakeWriter
-    from marionette_lang.tracking.simulate import grid_frames
+    from marionette_lang.tracking.optics.camera import default_rig, load_rig
+    from marionette_lang.tracking.simulator.simulate import grid_frames
+    from marionette_lang.tracking.wire.mtake import MtakeWriter
 
     data, _ = grid_frames(noise=0.3, seed=4, cycles=4)
     with MtakeWriter(tmp_path / "grid.mtake", {"port": "test"}) as writer:

@@ -11,7 +11,7 @@ import pytest
 
 from marionette_lang.compiler import compile_path
 from marionette_lang.compiler.collector import paused
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 
 EXAMPLES = sorted((Path(__file__).resolve().parent.parent / "examples").glob("*.mar"))
 

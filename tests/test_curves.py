@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
 
-from marionette_lang.compiler import Program, compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import EASES, Body, Clip, Lock, PoseValues, Segment, Track
+from marionette_lang.compiler import compile_path
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import EASES, Body, Clip, Lock, PoseValues, Program, Segment, Track
 from marionette_lang.runtime.curves import bspline, ease, hold_limits, quaternion_matrices, spline
 from marionette_lang.runtime.inbetween import fixed_axes, sample_clip, sample_figure
 from marionette_lang.runtime.rotations import continuous, euler_matrices, euler_quaternions

@@ -69,7 +69,7 @@ import pytest
 from lark import Token
 
 from marionette_lang.cli import main
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.grammar import parse, parser
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -18,13 +18,13 @@ import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
 
-from marionette_lang.tracking.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.calibrate_cli import grid_observations
-from marionette_lang.tracking.camera import save_rig
-from marionette_lang.tracking.leds import HUMAN_SEGMENTS, PER_GROUP
-from marionette_lang.tracking.mtake import read_mtake
-from marionette_lang.tracking.protocol_decode import decode_all
-from marionette_lang.tracking.simulate import grid_frames
+from marionette_lang.commands.calibrate import grid_observations
+from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
+from marionette_lang.tracking.optics.camera import save_rig
+from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS, PER_GROUP
+from marionette_lang.tracking.simulator.simulate import grid_frames
+from marionette_lang.tracking.wire.decode import decode_all
+from marionette_lang.tracking.wire.mtake import read_mtake
 
 PATIENCE = 120.0  # seconds before a wait gives up: a guard against hanging, never a claim about speed
 TRACKER = "tracker suit for human {\n  calibration \"calib/rig.json\"\n  rate 120Hz\n  filter lowpass 6Hz\n" + "".join(

@@ -16,10 +16,10 @@ import pytest
 from scipy import signal
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.interchange.c3d_import import read_c3d
-from marionette_lang.tracking.filters import CausalLowpass, lowpass_offline, midpoint, padding, with_midpoints
-from marionette_lang.tracking.gaps import (
+from marionette_lang.tracking.solving.filters import CausalLowpass, lowpass_offline, midpoint, padding, with_midpoints
+from marionette_lang.tracking.solving.gaps import (
     HISTORY,
     RIGID,
     TWO_BONE,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.grammar import parse
 
 FIXTURES = Path(__file__).parent / "fixtures" / "grammar"

@@ -23,7 +23,7 @@ from pygments.lexers import get_lexer_by_name, get_lexer_for_filename, guess_lex
 from pygments.token import Comment, Error, Keyword, Name, Number, Operator, Punctuation, String, Whitespace
 from pygments.token import _TokenType as TokenType
 
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.grammar import GRAMMAR, parse
 from marionette_lang.highlight import MarionetteLexer
 from marionette_lang.highlight.textmate import JSON_NAME, PLIST_NAME, rendered

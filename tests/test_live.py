@@ -17,21 +17,21 @@ import numpy as np
 import pytest
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Figure, Scene, Tracker
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Figure, Scene, Tracker
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms
 from marionette_lang.runtime.skeleton import skeleton
-from marionette_lang.tracking.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.camera import MISSING, default_rig, dequantize, quantize, save_rig
-from marionette_lang.tracking.leds import HUMAN_SEGMENTS
-from marionette_lang.tracking.live import LiveSolver
-from marionette_lang.tracking.live_take import LiveTake
-from marionette_lang.tracking.mtake import read_mtake
-from marionette_lang.tracking.pipeline import process, read_rig, regular
-from marionette_lang.tracking.protocol import Frame, encode_frame
-from marionette_lang.tracking.protocol_decode import decode_all
-from marionette_lang.tracking.simulate import frame_sizes, simulate_frames
+from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
+from marionette_lang.tracking.optics.camera import MISSING, default_rig, dequantize, quantize, save_rig
+from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS
+from marionette_lang.tracking.simulator.simulate import frame_sizes, simulate_frames
+from marionette_lang.tracking.solving.live import LiveSolver
+from marionette_lang.tracking.solving.live_take import LiveTake
+from marionette_lang.tracking.solving.pipeline import process, read_rig, regular
+from marionette_lang.tracking.wire.decode import decode_all
+from marionette_lang.tracking.wire.mtake import read_mtake
+from marionette_lang.tracking.wire.protocol import Frame, encode_frame
 
 ROOT = Path(__file__).resolve().parents[1]
 PATIENCE = 60.0  # seconds before a wait gives up: a guard against hanging, never an assertion about speed
@@ -370,7 +370,7 @@ def test_a_failing_solve_is_reported_once_and_the_next_frames_are_solved(setup: 
 
 CLI = """
 import argparse, sys
-from marionette_lang.tracking.record_cli import add_parser, run_record
+from marionette_lang.commands.record import add_parser, run_record
 parser = argparse.ArgumentParser()
 add_parser(parser.add_subparsers(dest="command"))
 sys.exit(run_record(parser.parse_args(sys.argv[1:])))
@@ -465,7 +465,7 @@ def test_the_performed_figure_moves_in_the_window_among_the_scenes_others(setup:
     from marionette_lang.preview.window import PreviewWindow
     from marionette_lang.runtime.evaluate import figure_sticks
     from marionette_lang.runtime.skinning import pose_points
-    from marionette_lang.tracking.live_preview import LiveFigure
+    from marionette_lang.tracking.solving.live_preview import LiveFigure
 
     class Clock:
         now = 10.0
@@ -517,9 +517,9 @@ def test_with_preview_the_take_records_on_a_thread_until_the_window_closes(setup
     import io
     from dataclasses import replace
 
+    from marionette_lang.commands.record import _previewed
     from marionette_lang.preview.window import PreviewWindow
-    from marionette_lang.tracking.record import record
-    from marionette_lang.tracking.record_cli import _previewed
+    from marionette_lang.tracking.wire.record import record
 
     if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         monkeypatch.setenv("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")

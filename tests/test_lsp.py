@@ -299,7 +299,7 @@ def test_positions_count_utf16_code_units() -> None:
     from lsprotocol import types
     from pygls.workspace.position_codec import PositionCodec
 
-    from marionette_lang.compiler.diagnostics import Span
+    from marionette_lang.core.diagnostics import Span
     from marionette_lang.lsp.positions import from_position, lines_of, to_range
 
     lines = lines_of('take "\U0001f600.mtake" via suit\r\nnext')

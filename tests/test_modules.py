@@ -16,8 +16,8 @@ import pytest
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body
 from marionette_lang.runtime import fk
 from marionette_lang.runtime.skeleton import skeleton
 

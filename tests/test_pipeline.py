@@ -8,16 +8,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from marionette_lang.compiler import Program, compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.compiler import compile_path
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Program
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import skeleton
-from marionette_lang.tracking.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.camera import default_rig, dequantize, quantize, save_rig
-from marionette_lang.tracking.groups import group_points, layout, pose, world_offsets
-from marionette_lang.tracking.leds import HUMAN_SEGMENTS, PER_GROUP, garment, led_positions
-from marionette_lang.tracking.mtake import MtakeWriter
-from marionette_lang.tracking.pipeline import (
+from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
+from marionette_lang.tracking.optics.camera import default_rig, dequantize, quantize, save_rig
+from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS, PER_GROUP, garment, led_positions
+from marionette_lang.tracking.simulator.simulate import simulate_frames
+from marionette_lang.tracking.solving.groups import group_points, layout, pose, world_offsets
+from marionette_lang.tracking.solving.pipeline import (
     MAX_FRAMES,
     PipelineError,
     anatomy,
@@ -26,9 +27,9 @@ from marionette_lang.tracking.pipeline import (
     process_take,
     regular,
 )
-from marionette_lang.tracking.protocol import Frame, encode_frame
-from marionette_lang.tracking.protocol_decode import decode_all
-from marionette_lang.tracking.simulate import simulate_frames
+from marionette_lang.tracking.wire.decode import decode_all
+from marionette_lang.tracking.wire.mtake import MtakeWriter
+from marionette_lang.tracking.wire.protocol import Frame, encode_frame
 
 
 def ids(segment: str) -> str:
@@ -84,7 +85,7 @@ def human(program: Program):  # type: ignore[no-untyped-def]
 
 
 def rig_of(program: Program):  # type: ignore[no-untyped-def]
-    from marionette_lang.tracking.pipeline import read_rig
+    from marionette_lang.tracking.solving.pipeline import read_rig
 
     return read_rig(tracker(program))
 

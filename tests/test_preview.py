@@ -10,7 +10,7 @@ import pytest
 
 from marionette_lang.cli import build_parser, main
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skinning import pose_points
 

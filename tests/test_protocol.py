@@ -13,7 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from marionette_lang.tracking.protocol import (
+from marionette_lang.tracking.wire.decode import Decoder, decode_all
+from marionette_lang.tracking.wire.protocol import (
     BAUD,
     HEADER,
     HINT_AFTER,
@@ -27,8 +28,7 @@ from marionette_lang.tracking.protocol import (
     encode_frame,
     samples,
 )
-from marionette_lang.tracking.protocol_decode import Decoder, decode_all
-from marionette_lang.tracking.protocol_text import TEXT_HEADER, format_text, parse_text, read_text
+from marionette_lang.tracking.wire.text import TEXT_HEADER, format_text, parse_text, read_text
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "tracker-protocol.md"
 

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from marionette_lang.tracking.mtake import MtakeError, MtakeWriter, read_mtake
-from marionette_lang.tracking.protocol import DecodeEvent, EventKind, Frame, crc16, encode_frame, samples
-from marionette_lang.tracking.protocol_decode import Decoder, FrameBatch, decode_all
-from marionette_lang.tracking.record import RecordError, record
+from marionette_lang.tracking.wire.decode import Decoder, FrameBatch, decode_all
+from marionette_lang.tracking.wire.mtake import MtakeError, MtakeWriter, read_mtake
+from marionette_lang.tracking.wire.protocol import DecodeEvent, EventKind, Frame, crc16, encode_frame, samples
+from marionette_lang.tracking.wire.record import RecordError, record
 
 ROOT = Path(__file__).resolve().parents[1]
 PATIENCE = 30.0  # seconds before a wait gives up: a guard against hanging, never an assertion about speed
@@ -257,7 +257,7 @@ def test_a_port_that_never_opens_is_an_error(tmp_path: Path) -> None:
 
 CHILD = """
 import sys
-from marionette_lang.tracking.record import record
+from marionette_lang.tracking.wire.record import record
 record(sys.argv[1], sys.argv[2], "killed", status=None)
 """
 
@@ -346,7 +346,7 @@ def test_damage_stops_the_reader_and_a_writer_appends_after_it(tmp_path: Path) -
 
 CLI = """
 import argparse, sys
-from marionette_lang.tracking.record_cli import add_parser, run_record
+from marionette_lang.commands.record import add_parser, run_record
 parser = argparse.ArgumentParser()
 add_parser(parser.add_subparsers(dest="command"))
 sys.exit(run_record(parser.parse_args(sys.argv[1:])))

@@ -13,14 +13,14 @@ import pytest
 import serial
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import LedGroup, Scene, Tracker
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import LedGroup, Scene, Tracker
 from marionette_lang.runtime.evaluate import joint_of_segment
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
-from marionette_lang.tracking.calibrate import build_lut, grid_lights
-from marionette_lang.tracking.camera import MISSING, Rig, default_rig, dequantize
-from marionette_lang.tracking.groups import layout, world_offsets
-from marionette_lang.tracking.leds import (
+from marionette_lang.tracking.optics.calibrate import build_lut, grid_lights
+from marionette_lang.tracking.optics.camera import MISSING, Rig, default_rig, dequantize
+from marionette_lang.tracking.optics.triangulate import reconstruct
+from marionette_lang.tracking.simulator.leds import (
     HUMAN_SEGMENTS,
     Garment,
     facing,
@@ -30,9 +30,7 @@ from marionette_lang.tracking.leds import (
     segment_distance,
     segment_ends,
 )
-from marionette_lang.tracking.protocol import MAX_SAMPLES, Frame, encode_frame
-from marionette_lang.tracking.protocol_decode import Decoder, decode_all
-from marionette_lang.tracking.simulate import (
+from marionette_lang.tracking.simulator.simulate import (
     add_parser,
     encode_stream,
     grid_frames,
@@ -41,7 +39,9 @@ from marionette_lang.tracking.simulate import (
     tick_times,
     write_paced,
 )
-from marionette_lang.tracking.triangulate import reconstruct
+from marionette_lang.tracking.solving.groups import layout, world_offsets
+from marionette_lang.tracking.wire.decode import Decoder, decode_all
+from marionette_lang.tracking.wire.protocol import MAX_SAMPLES, Frame, encode_frame
 
 SOURCE = """marionette 1
 use std.human
@@ -376,8 +376,8 @@ scene works {
 @pytest.fixture(scope="module")
 def crane(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("crane")
-    from marionette_lang.tracking.calibrate import calibrate
-    from marionette_lang.tracking.camera import quantize, save_rig
+    from marionette_lang.tracking.optics.calibrate import calibrate
+    from marionette_lang.tracking.optics.camera import quantize, save_rig
 
     rig = default_rig()
     lights = grid_lights()
@@ -392,7 +392,7 @@ def test_cli_wears_the_trackers_garment_and_the_take_solves(tmp_path: Path, cran
     """`--tracker` sews the tracker's own groups, with its ids, on a class of the user's: the stream
     carries exactly those LEDs, each group's mean is its segment's distal joint, and the offline
     pipeline solves the take back to the truth."""
-    from marionette_lang.tracking.pipeline import process, read_rig
+    from marionette_lang.tracking.solving.pipeline import process, read_rig
 
     code, received = _cli(tmp_path, str(crane), "--scene", "works", "--tracker", "rig_suit")
     assert code == 0

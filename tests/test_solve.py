@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.rotations import euler_matrices
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
 from marionette_lang.runtime.solve import LengthWarning, solve, steps_for
-from marionette_lang.runtime.solve_branch import inside
-from marionette_lang.runtime.solve_plan import HELD
-from marionette_lang.runtime.solve_rows import angle_rows
+from marionette_lang.runtime.solve.branch import inside
+from marionette_lang.runtime.solve.plan import HELD
+from marionette_lang.runtime.solve.rows import angle_rows
 
 CRITTER = """marionette 1
 class critter {
@@ -342,7 +342,7 @@ def test_warnings_false_skips_only_the_length_check(human):
 def test_blocks_of_frames_solve_as_one(human, monkeypatch):
     """Long takes are solved a block of frames at a time (solve_rows.blocks); cut small, the blocks
     give the same angles, root translations and warnings."""
-    import marionette_lang.runtime.solve_rows as rows
+    import marionette_lang.runtime.solve.rows as rows
 
     rng = np.random.default_rng(6)
     frames = 700
@@ -374,7 +374,7 @@ def test_one_frame_at_a_time_matches_the_take(human):
 
 def test_euler_pair_is_matrix_euler_and_its_twin():
     from marionette_lang.runtime.rotations import matrix_euler
-    from marionette_lang.runtime.solve_orient import euler_pair
+    from marionette_lang.runtime.solve.orient import euler_pair
 
     rng = np.random.default_rng(4)
     angles = rng.uniform(-4, 4, (3, 400))

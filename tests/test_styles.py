@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import CloudStyle, Styles
 from marionette_lang.compiler.styles import srgb_to_linear
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import CloudStyle, Styles
 
 SOURCE = """use std.human
 scene s {

@@ -11,9 +11,9 @@ from pxr import Usd, UsdSkel
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body, Samples
-from marionette_lang.interchange.take import MAX_SAMPLES, Take, TakeError, load_take, save_take
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body, Samples
+from marionette_lang.core.take import MAX_SAMPLES, Take, TakeError, load_take, save_take
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.inbetween import sample_figure
 

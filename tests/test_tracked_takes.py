@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Figure, Samples, Tracker
-from marionette_lang.interchange.take import Take, save_take
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, Figure, RecordingError, Samples, Tracker
+from marionette_lang.core.take import Take, save_take
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.inbetween import sample_figure, sample_samples
+from marionette_lang.tracking import RECORDINGS
 
 ISSUE = """use std.human
 tracker suit for human {{
@@ -39,7 +40,7 @@ scene take_two {{
 """
 
 
-class PipelineError(ValueError):
+class PipelineError(RecordingError):
     """The stand-in's own error class, as the real module defines its own."""
 
 
@@ -66,7 +67,7 @@ def human(tmp_path: Path, cls: str = "human") -> Body:
     src = tmp_path / "body.mar"
     src.write_text(f"use std.human\nclass robot : human {{ segment tail parent left_hip length 5cm }}\n"
                    f"scene b {{ frames 0..0; figure f : {cls} {{}} }}\n")
-    program = compile_path(src, Diagnostics())
+    program = compile_path(src, Diagnostics(), recordings=RECORDINGS)
     assert program is not None
     return program.scene("b").figures[0].body
 
@@ -83,7 +84,7 @@ def motion(body: Body, frames: int, seed: int = 5) -> tuple[np.ndarray, np.ndarr
 def pipeline(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> FakePipeline:
     angles, root_at = motion(human(tmp_path), 121)
     fake = FakePipeline(angles, root_at, 120.0)
-    module = types.ModuleType("marionette_lang.tracking.pipeline")
+    module = types.ModuleType("marionette_lang.tracking.solving.pipeline")
     module.PipelineError = PipelineError  # type: ignore[attr-defined]
     module.process_take = fake.process_take  # type: ignore[attr-defined]
     monkeypatch.setitem(sys.modules, module.__name__, module)
@@ -95,7 +96,7 @@ def compile_take(tmp_path: Path, rest: str = " via suit", take: str = "takes/bob
     src = tmp_path / "scene.mar"
     src.write_text(ISSUE.format(fps=fps, frames=frames, take=take, rest=rest, cls=cls))
     diags = Diagnostics()
-    program = compile_path(src, diags)
+    program = compile_path(src, diags, recordings=RECORDINGS)
     return (None if program is None else program.scene("take_two").figures[0]), diags
 
 
@@ -110,7 +111,8 @@ def test_a_120hz_take_plays_at_30fps_by_resampling(tmp_path: Path, pipeline: Fak
     assert isinstance(take, Samples) and (take.source, take.label, take.start, take.rate) == (
         "take", "takes/bob.mtake", 0, 4.0)  # 120 samples per second over 30 frames per second
     # 121 samples at 120 Hz last one second: 30 scene frames
-    assert compile_path(tmp_path / "scene.mar", Diagnostics()).scene("take_two").end == 30  # type: ignore[union-attr]
+    program = compile_path(tmp_path / "scene.mar", Diagnostics(), recordings=RECORDINGS)
+    assert program.scene("take_two").end == 30  # type: ignore[union-attr]
     frames = np.array([0.0, 1.0, 7.0, 30.0, 0.125, 12.5])
     angles, root = sample_figure(figure, frames)
     # scene frame f shows the take at f / 30 s, which is sample 4 f; between samples, linearly
@@ -149,7 +151,7 @@ def test_a_class_extending_the_trackers_gets_its_bindings_by_name(tmp_path: Path
                    .replace("use std.human\n", "use std.human\nclass robot : human { segment tail parent left_hip "
                             "length 5cm }\n"))
     diags = Diagnostics()
-    assert compile_path(src, diags) is not None, [diags.render(d) for d in diags.items]
+    assert compile_path(src, diags, recordings=RECORDINGS) is not None, [diags.render(d) for d in diags.items]
     ((_, tracker, body),) = pipeline.calls
     plain = human(tmp_path)
     assert body.index("left_forearm") != plain.index("left_forearm")  # the tail moved the segments after it
@@ -235,7 +237,7 @@ def test_a_tracker_for_another_class_is_a_type_error(tmp_path: Path, pipeline: F
     src.write_text(ISSUE.format(fps=30, frames="", take="bob.mtake", rest=" via suit", cls="spider")
                    .replace("use std.human\n", "use std.human\nclass spider { segment leg parent root length 1m }\n"))
     diags = Diagnostics()
-    assert compile_path(src, diags) is None and codes(diags) == ["E042"]
+    assert compile_path(src, diags, recordings=RECORDINGS) is None and codes(diags) == ["E042"]
     assert diags.items[0].message == "tracker suit is for human; figure bob is a spider"
 
 
@@ -255,7 +257,7 @@ def test_npz_takes_accept_an_offset(tmp_path: Path) -> None:
 
 def test_a_missing_recording_through_the_real_pipeline(tmp_path: Path) -> None:
     """The one test that imports tracking.pipeline itself: its PipelineError becomes E126."""
-    import marionette_lang.tracking.pipeline  # noqa: F401  (the real module, never skipped)
+    import marionette_lang.tracking.solving.pipeline  # noqa: F401  (the real module, never skipped)
     figure, diags = compile_take(tmp_path)
     assert figure is None and codes(diags) == ["E126"], [diags.render(d) for d in diags.items]
     assert diags.items[0].message.startswith("take `takes/bob.mtake` via suit: ")
@@ -265,16 +267,16 @@ def test_a_simulated_walk_through_the_real_pipeline_plays_in_sync(tmp_path: Path
     """End to end: a walk filmed by the simulator, recorded as `.mtake`, played `offset 12 from 5`:
     scene frame 5 + k shows the walk's frame 12 + k (the root, which the pipeline places best, is
     nearest there, and farther a frame either way)."""
-    import marionette_lang.tracking.pipeline  # noqa: F401  (the real module, never skipped)
-    from marionette_lang.tracking.calibrate import calibrate, grid_lights
-    from marionette_lang.tracking.camera import default_rig, dequantize, quantize, save_rig
-    from marionette_lang.tracking.leds import garment
-    from marionette_lang.tracking.mtake import MtakeWriter
-    from marionette_lang.tracking.simulate import simulate_frames
+    import marionette_lang.tracking.solving.pipeline  # noqa: F401  (the real module, never skipped)
+    from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
+    from marionette_lang.tracking.optics.camera import default_rig, dequantize, quantize, save_rig
+    from marionette_lang.tracking.simulator.leds import garment
+    from marionette_lang.tracking.simulator.simulate import simulate_frames
+    from marionette_lang.tracking.wire.mtake import MtakeWriter
 
     (tmp_path / "walk.mar").write_text("use std.human\nscene w { fps 30; frames 0..60; "
                                        "figure ann : human { walk { steps 4 } } }\n")
-    walk = compile_path(tmp_path / "walk.mar", Diagnostics())
+    walk = compile_path(tmp_path / "walk.mar", Diagnostics(), recordings=RECORDINGS)
     assert walk is not None
     walker = walk.scene("w").figures[0]
     data, _ = simulate_frames(walk.scene("w"), "ann", 120.0, 0.3, True, 0.0, seed=1)
@@ -293,7 +295,7 @@ def test_a_simulated_walk_through_the_real_pipeline_plays_in_sync(tmp_path: Path
     text = text.replace("  derive center_hip = mid(left_hip, right_hip)\n", "")  # the garment has a belt
     (tmp_path / "scene.mar").write_text(text.replace("  led 1 2 3 -> left_forearm\n", leds + "\n"))
     diags = Diagnostics()
-    program = compile_path(tmp_path / "scene.mar", diags)
+    program = compile_path(tmp_path / "scene.mar", diags, recordings=RECORDINGS)
     assert program is not None and {d.code for d in diags.items} <= {"W122"}, [diags.render(d) for d in diags.items]
     scene = program.scene("take_two")
     assert scene.end == 5 + (241 - 1 - 48) // 4  # 2 s at 120 Hz, less the 0.4 s offset, at 30 fps

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 
 ISSUE = """use std.human
 tracker suit for human {

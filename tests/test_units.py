@@ -7,7 +7,7 @@ import math
 import pytest
 
 from marionette_lang.compiler import units
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.core.diagnostics import Diagnostics, Span
 
 AT = Span("u.mar", 1, 1, 1, 5)
 

@@ -1022,7 +1022,7 @@ def test_binary_outputs_are_crate(compiled: Compiled) -> None:
 
 def _scene_and_file(tmp_path: Path, suffix: str):
     from marionette_lang.compiler import compile_path
-    from marionette_lang.compiler.diagnostics import Diagnostics
+    from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.usd.writer import scene_arrays, write_scene
 
     src = EXAMPLES[0]
@@ -1128,7 +1128,7 @@ def test_hand_computed_globe_camera(example_stage) -> None:
 
 def test_compiler_ir_matches_source_reading(compiled: Compiled) -> None:
     from marionette_lang.compiler import compile_path
-    from marionette_lang.compiler.diagnostics import Diagnostics
+    from marionette_lang.core.diagnostics import Diagnostics
 
     program = compile_path(compiled.src, Diagnostics())
     assert program is not None

@@ -23,8 +23,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation
 
 from marionette_lang.cli import main as cli_main
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Figure, Scene
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skinning import pose_points, pose_vectors
 

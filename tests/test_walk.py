@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body
-from marionette_lang.interchange.take import load_take, save_take
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body
+from marionette_lang.core.take import load_take, save_take
 from marionette_lang.runtime import fk
 from marionette_lang.runtime.evaluate import joint_of_segment
 from marionette_lang.runtime.skeleton import skeleton

@@ -8,15 +8,15 @@ memory budget before anything is allocated at runtime.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 
 from lark import Tree
 
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body, Scene, Tracker
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import span
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body, Program, RecordingProcessor, Scene
+from marionette_lang.core.names import did_you_mean
 
 DEFAULT_MEMORY_BUDGET = 2 * 1024**3
 # A file not UTF-8 or with a syntax error, unreadable, an unknown module, a `use` leaving the project root.
@@ -29,17 +29,6 @@ BYTES_PER_JOINT_FRAME = 400
 def memory_budget_from_env() -> int:
     value = os.environ.get("MARIONETTE_MEMORY_BUDGET")
     return int(value) if value and value.isdigit() else DEFAULT_MEMORY_BUDGET
-
-
-@dataclass(frozen=True)
-class Program:
-    scenes: tuple[Scene, ...]
-    bodies: tuple[Body, ...]
-    root_scenes: tuple[str, ...]  # scenes declared in the file that was compiled
-    trackers: tuple[Tracker, ...] = ()
-
-    def scene(self, name: str) -> Scene:
-        return next(s for s in self.scenes if s.name == name)
 
 
 def joint_count(body: Body) -> int:
@@ -62,19 +51,45 @@ def scene_bytes(scene: Scene) -> int:
 
 def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
                  memory_budget: int | None = None, max_points: int | None = None,
-                 allow_outside_root: bool = False) -> Program | None:
+                 allow_outside_root: bool = False,
+                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Program | None:
     """Compile a file; `scene` restricts scene checks to one scene. None when there are errors.
 
-    `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md). The
-    cyclic garbage collector is paused meanwhile (`collector`: the front end makes no cycles)."""
+    `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md).
+    `recordings` maps a recording's file suffix (`.mtake`) to what turns it into angles for
+    `take ... via TRACKER`: the command layer passes tracking's, so the compiler never imports it.
+    The cyclic garbage collector is paused meanwhile (`collector`: the front end makes no cycles)."""
     from marionette_lang.compiler.collector import paused
 
     with paused():
-        return _compile_path(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root)
+        return _compile_path(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root,
+                             recordings or {})
+
+
+def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, clamp: bool = False,
+                 memory_budget: int | None = None, max_points: int | None = None, allow_outside_root: bool = False,
+                 recordings: Mapping[str, RecordingProcessor] | None = None) -> tuple[Program, Scene] | None:
+    """Compile `path` and pick its scene (`scene`, or the file's only one), with the program it came
+    from; None on errors. What compile, render, preview, export and simulate start from; the
+    caller prints `diags`."""
+    program = compile_path(path, diags, clamp=clamp, scene=scene, memory_budget=memory_budget,
+                           max_points=max_points, allow_outside_root=allow_outside_root, recordings=recordings)
+    if program is None:
+        return None
+    if scene is not None:
+        return program, program.scene(scene)
+    if len(program.root_scenes) != 1:
+        names = ", ".join(program.root_scenes)
+        diags.error("E050", f"`{path}` has {len(program.root_scenes)} scenes; pick one with --scene NAME"
+                    if program.root_scenes else f"`{path}` has no scene to compile", None,
+                    f"scenes: {names}" if names else "add a `scene NAME { ... }` block")
+        return None
+    return program, program.scene(program.root_scenes[0])
 
 
 def _compile_path(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, memory_budget: int | None,
-                  max_points: int | None, allow_outside_root: bool) -> Program | None:
+                  max_points: int | None, allow_outside_root: bool,
+                  recordings: Mapping[str, RecordingProcessor]) -> Program | None:
     # The stages are imported here, not at the top: the grammar imports compiler.diagnostics,
     # and importing the stages with the package would make that import circular.
     from marionette_lang.compiler.bodies import Bodies
@@ -93,7 +108,7 @@ def _compile_path(path: Path, diags: Diagnostics, clamp: bool, scene: str | None
     table = collect(files, diags)
     bodies = Bodies(table, diags)
     poses = Poses(table, bodies, diags, clamp)
-    scenes = Scenes(table, bodies, poses, diags, max_points, clamp)
+    scenes = Scenes(table, bodies, poses, diags, max_points, clamp, recordings)
     all_bodies = bodies.all()
     for name in table.pose:
         decl = poses.decl(name)

@@ -14,10 +14,10 @@ from lark import Token, Tree
 
 from marionette_lang.compiler import units
 from marionette_lang.compiler.declarations import Decl, Table
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import AXES, Body, Lock, Segment
-from marionette_lang.compiler.names import did_you_mean, resolve_order
 from marionette_lang.compiler.syntax import span, subtrees, tokens
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import AXES, Body, Lock, Segment
+from marionette_lang.core.names import did_you_mean, resolve_order
 
 DEFAULT_RADIUS = 0.05
 FULL_CIRCLE = 2 * math.pi - 1e-9

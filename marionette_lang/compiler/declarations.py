@@ -13,10 +13,10 @@ from pathlib import Path
 
 from lark import Token, Tree
 
-from marionette_lang.compiler.diagnostics import Diagnostic, Diagnostics, Span
 from marionette_lang.compiler.repeats import check_repeats
 from marionette_lang.compiler.source import Loaded
 from marionette_lang.compiler.syntax import first_token, head_span
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
 
 KIND_OF = {"class_decl": "body", "species_decl": "body", "pose_decl": "pose",
            "script_decl": "script", "scene_decl": "scene", "tracker_decl": "tracker"}

@@ -16,11 +16,11 @@ import numpy as np
 from lark import Token, Tree
 
 from marionette_lang.compiler import units
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Samples
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import child, span, subtrees
-from marionette_lang.interchange.take import Take, TakeError, load_take
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, Samples
+from marionette_lang.core.names import did_you_mean
+from marionette_lang.core.take import Take, TakeError, load_take
 
 
 class MotionSources:

@@ -16,10 +16,10 @@ from lark import Tree
 from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import AXES, Body, PoseValues
-from marionette_lang.compiler.names import did_you_mean, resolve_order
 from marionette_lang.compiler.syntax import span, subtrees, tokens
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import AXES, Body, PoseValues
+from marionette_lang.core.names import did_you_mean, resolve_order
 
 REST = "rest"
 AXIS_LETTERS = "".join(AXES)  # "xyz": a letter's index is its axis

@@ -14,8 +14,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.names import did_you_mean
 
 CONFIG = "marionette.toml"
 # What marionette.toml may hold: table -> key -> type. Unknown keys are warnings, so a file

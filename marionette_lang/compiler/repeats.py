@@ -11,8 +11,8 @@ from collections.abc import Iterator
 
 from lark import Token, Tree
 
-from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.syntax import span
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.grammar import ParsedFile
 
 SETTINGS = {

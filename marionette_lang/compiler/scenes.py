@@ -7,6 +7,7 @@ script frames map to scene frames by the ratio of rates.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from functools import partial
 
 from lark import Token, Tree
@@ -14,15 +15,15 @@ from lark import Token, Tree
 from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Camera, Clip, Figure, Motion, Scene, Styles
 from marionette_lang.compiler.motion import MotionSources
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.poses import Poses
 from marionette_lang.compiler.scripts import DEFAULT_FPS, Scripts
 from marionette_lang.compiler.styles import StyleReader
 from marionette_lang.compiler.syntax import span, subtrees, tokens
 from marionette_lang.compiler.tracked_take import TrackedTakes
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, Camera, Clip, Figure, Motion, RecordingProcessor, Scene, Styles
+from marionette_lang.core.names import did_you_mean
 
 MIN_FPS, MAX_FPS = 0.001, 100_000.0
 MAX_FRAME = 10**12  # frame numbers beyond this are surely typos, and would lose float precision
@@ -53,11 +54,13 @@ def _fps(diags: Diagnostics, path: str, item: Tree) -> float | None:
 
 class Scenes:
     def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics,
-                 max_points: int | None = None, clamp: bool = False):
+                 max_points: int | None = None, clamp: bool = False,
+                 recordings: Mapping[str, RecordingProcessor] | None = None):
         self.table, self.bodies, self.poses, self.diags = table, bodies, poses, diags
         self.styles = StyleReader(diags, max_points)
         self.motion = MotionSources(diags, clamp)
-        self.takes = TrackedTakes(table, bodies, self.motion, diags)  # `.mtake` via a tracker; `.npz` to motion
+        # `.mtake` via a tracker, through the processor the command layer gave; `.npz` to motion
+        self.takes = TrackedTakes(table, bodies, self.motion, diags, recordings or {})
         # Partials over `diags`, not bound methods handed to `Scripts`: those would make a reference
         # cycle through this object, and every tree it holds would wait for the cyclic collector.
         self._count, self._fps = partial(_count, diags), partial(_fps, diags)

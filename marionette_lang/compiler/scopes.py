@@ -18,10 +18,10 @@ from pathlib import Path
 from lark import Token, Tree
 
 from marionette_lang.compiler.declarations import KIND_OF, Decl, Table
-from marionette_lang.compiler.diagnostics import Diagnostic, Diagnostics
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.source import STD_DIR, Alias, Loaded, display, location, named
 from marionette_lang.compiler.syntax import span
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
+from marionette_lang.core.names import did_you_mean
 
 UNRESOLVED = "?"  # appended to a reference already reported here, so no table key matches it
 

@@ -18,11 +18,11 @@ from lark import Token, Tree
 from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import AXES, EASES, INTERPOLATIONS, Body, Clip, Figure, PoseValues, Track
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.poses import AXIS_LETTERS, REST, Entry, Poses, deg
 from marionette_lang.compiler.syntax import child, span, subtrees, tokens
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import AXES, EASES, INTERPOLATIONS, Body, Clip, Figure, PoseValues, Track
+from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.curves import LIMIT_TOLERANCE, hold_limits
 from marionette_lang.runtime.inbetween import fixed_axes, sample_clip
 

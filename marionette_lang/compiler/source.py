@@ -19,10 +19,10 @@ from pathlib import Path
 from lark import Tree
 
 from marionette_lang import LANGUAGE_VERSIONS
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.project import Project, escape, find_project
 from marionette_lang.compiler.syntax import child, span, tokens
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.names import did_you_mean
 from marionette_lang.grammar import ParsedFile, parse
 
 STD_DIR = Path(__file__).resolve().parent.parent / "std"

@@ -14,10 +14,10 @@ from dataclasses import replace
 from lark import Tree
 
 from marionette_lang.compiler import units
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import CloudStyle, StickStyle, Styles, Vec3
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import span
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import CloudStyle, StickStyle, Styles, Vec3
+from marionette_lang.core.names import did_you_mean
 
 DEFAULT_MAX_POINTS = 5_000_000
 KINDS = ("cloud", "stick")

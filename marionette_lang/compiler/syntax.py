@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from lark import Token, Tree
 
-from marionette_lang.compiler.diagnostics import Span
+from marionette_lang.core.diagnostics import Span
 
 
 def span(path: str, item: Tree | Token) -> Span:

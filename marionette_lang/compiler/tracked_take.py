@@ -2,33 +2,36 @@
 
 Every `take` of a figure comes here; `.npz` takes go on to `MotionSources.take` unchanged. A
 `.mtake` is raw LED samples, so it needs the tracker that was worn: its class types the take as a
-script's does, and the processing pipeline (tracking.pipeline: triangulate, fill gaps, filter,
-solve) turns the samples into angles at the take's own rate. The result is `Samples` like any
-take, so the runtime resamples it to the scene's frames.
+script's does, and the recording's processor turns the samples into angles at the take's own rate,
+within the body's limits. The processors are given by the command layer (for `.mtake`, tracking's
+pipeline: triangulate, fill gaps, filter, solve), so the compiler does not import them. The result
+is `Samples` like any take, so the runtime resamples it to the scene's frames.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+from collections.abc import Mapping
 from pathlib import Path
 
 from lark import Token, Tree
 
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Table
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Samples, Tracker
 from marionette_lang.compiler.motion import MotionSources
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import child, span
 from marionette_lang.compiler.trackers import Trackers
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, RecordingError, RecordingProcessor, Samples, Tracker
+from marionette_lang.core.names import did_you_mean
 
 RECORDING = ".mtake"  # what `marionette record` writes
 
 
 class TrackedTakes:
-    def __init__(self, table: Table, bodies: Bodies, motion: MotionSources, diags: Diagnostics):
+    def __init__(self, table: Table, bodies: Bodies, motion: MotionSources, diags: Diagnostics,
+                 recordings: Mapping[str, RecordingProcessor]):
         self.table, self.bodies, self.motion, self.diags = table, bodies, motion, diags
+        self.recordings = recordings
         # compile_path checks every tracker before any scene, into the same bag, which drops repeats:
         # checking one again here reports nothing new and keeps the program's wiring as it is.
         self.checker = Trackers(bodies, diags)
@@ -81,27 +84,21 @@ class TrackedTakes:
                              "triangulated", where, f"add `calibration \"rig.json\"` (the rig `marionette "
                              f"calibrate` wrote) to tracker `{name}` at {decl.span.path}:{decl.span.line}")
             return None
-        return self._bound_to(tracker, body)
-
-    def _bound_to(self, tracker: Tracker, body: Body) -> Tracker:
-        """A tracker names segments of its class; a figure of a class extending it may order its
-        segments otherwise, so the bindings are re-indexed by name into the figure's body."""
         own = self.bodies.get(tracker.class_name)
-        if own is None or own.names == body.names:
-            return tracker
-        at = [body.index(n) for n in own.names]
-        return replace(tracker, groups=tuple(replace(g, segment=at[g.segment]) for g in tracker.groups),
-                       derived=tuple(replace(d, segment=at[d.segment], args=tuple(at[a] for a in d.args))
-                                     for d in tracker.derived))
+        return tracker if own is None else tracker.bound_to(own, body)
 
     def _processed(self, path: str, part: Tree, label: str, tracker: Tracker, body: Body, start: int, offset: int,
                    fps: float, where: Span) -> Samples | None:
-        """Run the pipeline (imported here: it pulls scipy), then sync, fill and limit as any take."""
-        from marionette_lang.tracking.pipeline import PipelineError, process_take
-
+        """Run the recording's processor, then sync, fill and check limits as for any take."""
+        process = self.recordings.get(RECORDING)
+        if process is None:
+            self.diags.error("E126", f"take `{label}` via {tracker.name}: nothing here reads `{RECORDING}` "
+                             "recordings", where, "compile through `marionette`, or pass the compiler "
+                             "tracking's processors (`recordings=marionette_lang.tracking.RECORDINGS`)")
+            return None
         try:
-            result = process_take(Path(path).parent / label, tracker, body)
-        except PipelineError as exc:
+            result = process(Path(path).parent / label, tracker, body)
+        except RecordingError as exc:
             self.diags.error("E126", f"take `{label}` via {tracker.name}: {exc}", where,
                              f"the recording's path is relative to this file, tracker `{tracker.name}`'s "
                              f"calibration to {tracker.path}")
@@ -116,6 +113,8 @@ class TrackedTakes:
             return None
         angles = self.motion.filled(angles, label, body.names, where)[skip:]
         root_at = self.motion.filled(root_at[:, None], label, ("root translation",), where)[skip:, 0]
+        # A processor promises angles within the limits; this checks the promise as for any take
+        # (E096, or held with W096 under --clamp), so a processor that breaks it cannot slip through.
         held = self.motion.within_limits(angles, body, what, where, start, rate / fps)
         if held is None:
             return None

@@ -13,10 +13,10 @@ from lark import Token, Tree
 from marionette_lang.compiler import units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Body, Derived, LedGroup, Tracker
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import span, subtrees, tokens
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Body, Derived, LedGroup, Tracker
+from marionette_lang.core.names import did_you_mean
 
 MAX_LED = 127  # the wire protocol's 7-bit ids
 FILTERS = ("lowpass",)

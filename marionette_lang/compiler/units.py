@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 from lark import Token
 
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
 from marionette_lang.compiler.syntax import span
+from marionette_lang.core.diagnostics import Diagnostics, Span
 
 LENGTH, ANGLE, TIME, RATE, SPEED, FACTOR, COUNT = "length", "angle", "time", "rate", "speed", "factor", "count"
 

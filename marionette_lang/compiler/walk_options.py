@@ -12,10 +12,10 @@ from typing import TYPE_CHECKING
 from lark import Token, Tree
 
 from marionette_lang.compiler import units
-from marionette_lang.compiler.diagnostics import Span
-from marionette_lang.compiler.ir import Body, Samples
-from marionette_lang.compiler.names import did_you_mean
 from marionette_lang.compiler.syntax import span, subtrees
+from marionette_lang.core.diagnostics import Span
+from marionette_lang.core.ir import Body, Samples
+from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.walk import TIMINGS
 
 if TYPE_CHECKING:

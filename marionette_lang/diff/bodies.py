@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable
 
-from marionette_lang.compiler.ir import AXES, Body, Segment
+from marionette_lang.core.ir import AXES, Body, Segment
 from marionette_lang.diff.text import arrow, cm, deg, num, same, vec
 
 Value = object

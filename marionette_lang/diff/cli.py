@@ -17,7 +17,7 @@ import sys
 from contextlib import ExitStack
 from typing import TYPE_CHECKING
 
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 
 if TYPE_CHECKING:
     from marionette_lang.diff.snapshot import Snapshot

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Figure, Scene
+from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.diff.snapshot import Snapshot
 from marionette_lang.diff.text import num
 from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms

@@ -7,7 +7,7 @@ a pose only inherits from its unchanged-named base is reported once too, under t
 
 from __future__ import annotations
 
-from marionette_lang.compiler.ir import AXES
+from marionette_lang.core.ir import AXES
 from marionette_lang.diff.snapshot import PoseSnap
 from marionette_lang.diff.text import arrow, deg, same, same_vec, vec
 

@@ -13,7 +13,7 @@ from difflib import SequenceMatcher
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body, Camera, Clip, Figure, Motion, Scene, Styles, Tracker
+from marionette_lang.core.ir import Body, Camera, Clip, Figure, Motion, Scene, Styles, Tracker
 from marionette_lang.diff.bodies import close
 from marionette_lang.diff.text import arrow, deg, num, vec
 

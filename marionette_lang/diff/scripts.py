@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from difflib import SequenceMatcher
 
-from marionette_lang.compiler.ir import AXES
+from marionette_lang.core.ir import AXES
 from marionette_lang.diff.snapshot import KeySnap, Point, ScriptSnap
 from marionette_lang.diff.text import arrow, deg, num, same
 

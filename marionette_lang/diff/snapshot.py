@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING
 
 from lark import Tree
 
-from marionette_lang.compiler import Program, compile_path, units
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Vec3
+from marionette_lang.compiler import compile_path, units
 from marionette_lang.compiler.syntax import subtrees, tokens
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Program, Vec3
 
 if TYPE_CHECKING:  # the stages import the grammar, which imports the compiler package: see compile_path
     from marionette_lang.compiler.bodies import Bodies

@@ -20,8 +20,8 @@ from pathlib import Path
 
 from lark import Token
 
-from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.source import display
+from marionette_lang.core.diagnostics import Diagnostics
 
 NULL = "/dev/null"
 PATH_ITEMS = ("use", "take", "calibration")  # the statements that name a file relative to their own

@@ -12,7 +12,7 @@ from __future__ import annotations
 from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedInput
 
-from marionette_lang.compiler.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.format.align import render
 from marionette_lang.format.layout import Layout
 from marionette_lang.format.model import SEP, build, tokens_and_tree

@@ -16,10 +16,10 @@ import os
 import sys
 from pathlib import Path
 
-from marionette_lang.compiler.diagnostics import Diagnostics
 from marionette_lang.compiler.source import _read, display
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.outputs import write_text_atomic
 from marionette_lang.format import FormatError, format_source
-from marionette_lang.outputs import write_text_atomic
 
 OK, INPUT_ERROR = 0, 1
 

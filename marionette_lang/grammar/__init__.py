@@ -17,8 +17,8 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput
 from lark.grammar import Rule
 from lark.tree import Meta
 
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.names import did_you_mean
 
 GRAMMAR = Path(__file__).with_name("marionette.lark")
 

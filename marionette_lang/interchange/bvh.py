@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.compiler.diagnostics import Diagnostic, Span
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.core.diagnostics import Diagnostic, Span
+from marionette_lang.core.names import did_you_mean
 
 CHANNELS = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
 MAX_JOINTS = 10_000

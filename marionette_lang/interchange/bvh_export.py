@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Figure, Scene
-from marionette_lang.compiler.names import did_you_mean
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Figure, Scene
+from marionette_lang.core.names import did_you_mean
+from marionette_lang.core.outputs import write_text_atomic
 from marionette_lang.interchange.bvh_import import UNITS, UP, output_path
-from marionette_lang.outputs import write_text_atomic
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.rotations import euler_matrices, matrix_euler

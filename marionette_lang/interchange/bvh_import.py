@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from marionette_lang.compiler.diagnostics import Diagnostic, Diagnostics, Span
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
+from marionette_lang.core.outputs import writable_folder, write_text_atomic
+from marionette_lang.core.take import Take, save_take
 from marionette_lang.interchange.bvh import Bvh, BvhError, parse_bvh
-from marionette_lang.interchange.take import Take, save_take
-from marionette_lang.outputs import writable_folder, write_text_atomic
 from marionette_lang.runtime.rotations import matrix_euler
 
 UNITS = {"cm": 0.01, "m": 1.0, "mm": 0.001, "in": 0.0254}  # metres per file unit

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.take import MAX_FRAMES, Take, save_take
 from marionette_lang.interchange.bvh_import import UP, output_path, unique
-from marionette_lang.interchange.take import MAX_FRAMES, Take, save_take
 
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "in": 0.0254}
 MAX_RATE = 100_000.0

@@ -12,8 +12,8 @@ from lsprotocol import types
 from pygls.workspace.position_codec import PositionCodec
 
 from marionette_lang.compiler import compile_path
-from marionette_lang.compiler.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.compiler.source import OUTSIDE_ROOT_FLAG, OUTSIDE_ROOT_HINT, unsaved
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.lsp.positions import lines_of, span_file, span_uri, to_range
 
 SEVERITY = {"error": types.DiagnosticSeverity.Error, "warning": types.DiagnosticSeverity.Warning}

@@ -7,9 +7,9 @@ import math
 from lark import Tree
 
 from marionette_lang.compiler.declarations import Decl
-from marionette_lang.compiler.ir import AXES, Segment
 from marionette_lang.compiler.source import STD_DIR, display
 from marionette_lang.compiler.syntax import child, subtrees, tokens
+from marionette_lang.core.ir import AXES, Segment
 from marionette_lang.lsp.positions import shown_file
 from marionette_lang.lsp.symbols import Index, Ref, is_rest
 

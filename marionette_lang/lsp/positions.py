@@ -13,7 +13,7 @@ from lsprotocol import types
 from pygls.uris import from_fs_path, to_fs_path, urlparse
 from pygls.workspace.position_codec import PositionCodec
 
-from marionette_lang.compiler.diagnostics import Span
+from marionette_lang.core.diagnostics import Span
 
 
 def document_path(uri: str) -> Path:

@@ -13,7 +13,7 @@ from lsprotocol import types
 from pygls.lsp.server import LanguageServer
 
 from marionette_lang import __version__
-from marionette_lang.compiler.diagnostics import Span
+from marionette_lang.core.diagnostics import Span
 from marionette_lang.lsp.checks import check, to_lsp
 from marionette_lang.lsp.hover import hover
 from marionette_lang.lsp.positions import document_path, from_position, lines_of, shown_file, span_uri, to_range

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import replace
 from difflib import SequenceMatcher
 
-from marionette_lang.compiler.diagnostics import Span
+from marionette_lang.core.diagnostics import Span
 
 
 class LineMap:

@@ -15,11 +15,11 @@ from lark import Token, Tree
 
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import KIND_OF, Decl, collect
-from marionette_lang.compiler.diagnostics import Diagnostics, Span
-from marionette_lang.compiler.ir import Body, Segment
 from marionette_lang.compiler.poses import REST, Poses
 from marionette_lang.compiler.source import STD_DIR, display, load, unsaved
 from marionette_lang.compiler.syntax import child, span, tokens
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import Body, Segment
 from marionette_lang.grammar import ParsedFile
 
 NAMED = ("NAME", "QNAME", "STRING")  # the tokens a lookup may land on

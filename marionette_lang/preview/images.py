@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from marionette_lang.outputs import usual_mode
+from marionette_lang.core.outputs import usual_mode
 from marionette_lang.preview.colour import srgb_to_linear
 
 

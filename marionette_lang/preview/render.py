@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from marionette_lang import __version__
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Scene
-from marionette_lang.compiler.names import did_you_mean
-from marionette_lang.outputs import writable_folder
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Scene
+from marionette_lang.core.names import did_you_mean
+from marionette_lang.core.outputs import writable_folder
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
 OK, INPUT_ERROR = 0, 1

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyvista as pv
 
-from marionette_lang.compiler.ir import Camera, Figure, Scene
+from marionette_lang.core.ir import Camera, Figure, Scene
 from marionette_lang.preview.colour import linear_to_srgb, to_bytes
 from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skinning import pose_points, runs

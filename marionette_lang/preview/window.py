@@ -31,8 +31,8 @@ from pathlib import Path
 
 import pyvista as pv
 
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Scene
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Scene
 from marionette_lang.preview.view import FigureView, SceneView
 from marionette_lang.preview.watch import Watcher, sources_of
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.compiler.ir import EASES, Body
+from marionette_lang.core.ir import EASES, Body
 from marionette_lang.runtime.rotations import continuous, euler_quaternions, matrix_euler
 
 LIMIT_TOLERANCE = 1e-9  # radians: as the compiler's check of key poses

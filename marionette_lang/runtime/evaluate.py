@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Figure
+from marionette_lang.core.ir import Figure
 from marionette_lang.runtime.cloud import Cloud, sample
 from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body, Clip, Figure, Samples
+from marionette_lang.core.ir import Body, Clip, Figure, Samples
 from marionette_lang.runtime.curves import bspline, ease_codes, hold_limits, slerp_angles, spline, warp
 
 

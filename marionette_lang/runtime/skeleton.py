@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.ir import Body
 
 
 @dataclass(frozen=True)

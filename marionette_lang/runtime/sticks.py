@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.ir import Body
 
 
 def stick_segments(body: Body, handless: bool = False, footless: bool = False) -> np.ndarray:

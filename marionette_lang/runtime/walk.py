@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.interchange.take import Take
+from marionette_lang.core.take import Take
 
 WALK_POINTS = ("head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
                "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Body
+from marionette_lang.core.ir import Body
 from marionette_lang.runtime.evaluate import joint_of_segment
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import skeleton

@@ -15,7 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from marionette_lang.outputs import write_text_atomic
+from marionette_lang.core.outputs import write_text_atomic
 
 OK, INPUT_ERROR = 0, 1
 TEMPLATES = Path(__file__).resolve().parent / "templates"

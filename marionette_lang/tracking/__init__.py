@@ -1,2 +1,23 @@
-"""Scripting by enactment (issue 5): the tracker's wire protocol, cameras and calibration,
-triangulation, filtering and gap filling. The simulator and recorder build on these."""
+"""Scripting by enactment (issue 5), one subpackage a concept: `wire` (protocol, takes, recorder),
+`optics` (cameras, calibration, triangulation), `solving` (groups, filters, gaps, pipelines, live)
+and `simulator` (the simulated suit). The commands that drive them live in `commands`.
+
+`RECORDINGS` is what the command layer gives the compiler for `take "FILE" via TRACKER`: a
+processor per recording suffix, each importing its pipeline (and scipy) only when a take needs it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from marionette_lang.core.ir import Body, Recorded, RecordingProcessor, Tracker
+
+
+def process_mtake(path: Path, tracker: Tracker, body: Body) -> Recorded:
+    """A `.mtake` suit recording through the offline pipeline (tracking.solving.pipeline)."""
+    from marionette_lang.tracking.solving.pipeline import process_take
+
+    return process_take(path, tracker, body)
+
+
+RECORDINGS: dict[str, RecordingProcessor] = {".mtake": process_mtake}

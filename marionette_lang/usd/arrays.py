@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.compiler.ir import Figure
+from marionette_lang.core.ir import Figure
 from marionette_lang.runtime.evaluate import rest_local
 from marionette_lang.runtime.fk import world_transforms
 from marionette_lang.runtime.inbetween import sample_figure

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
-from marionette_lang.compiler.diagnostics import Diagnostics
-from marionette_lang.compiler.ir import Figure, Scene
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skeleton import Skeleton
 from marionette_lang.runtime.skinning import pose_points, pose_vectors

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pxr import Sdf
 
-from marionette_lang.compiler.ir import Scene
+from marionette_lang.core.ir import Scene
 from marionette_lang.usd.arrays import FigureArrays
 from marionette_lang.usd.geometry import expected_counts
 

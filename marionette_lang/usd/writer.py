@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
-from marionette_lang.compiler.ir import Camera, Figure, Scene
+from marionette_lang.core.ir import Camera, Figure, Scene
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.usd.arrays import FigureArrays, figure_arrays
 

@@ -1,0 +1,61 @@
+"""`marionette solve TAKE.mtake --tracker NAME FILE -o take.npz`: a recorded take to joint angles.
+
+FILE declares the tracker (and the class it is for); the take is run through the offline
+pipeline (tracking.pipeline) and written as an angles take (docs/takes.md) at the take's own
+rate, which any scene can then `take "take.npz"`, resampled to its fps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+OK, INPUT_ERROR = 0, 1
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("solve", help="a recorded .mtake through the tracker's pipeline to an angles take")
+    p.add_argument("take", type=Path, metavar="TAKE.mtake")
+    p.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
+    p.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
+    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
+    p.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
+    p.set_defaults(memory_budget=None, max_points=None)
+    return p
+
+
+def run_solve(args: argparse.Namespace) -> int:
+    from marionette_lang.compiler import compile_path
+    from marionette_lang.core.diagnostics import Diagnostics
+    from marionette_lang.core.take import Take, save_take
+    from marionette_lang.tracking import RECORDINGS
+    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker, process_take
+
+    if args.output.suffix != ".npz" or not args.output.parent.is_dir():
+        print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
+        return INPUT_ERROR
+    diags = Diagnostics()
+    program = compile_path(args.file, diags, recordings=RECORDINGS)
+    diags.print()
+    if program is None:
+        return INPUT_ERROR
+    try:
+        tracker, body = named_tracker(program, args.tracker)
+    except PipelineError as exc:
+        print(f"{args.file}: error: {exc}", file=sys.stderr)
+        return INPUT_ERROR
+    try:
+        out = process_take(args.take, tracker, body)
+    except PipelineError as exc:
+        print(f"{args.take}: error: {exc}", file=sys.stderr)
+        return INPUT_ERROR
+    for text in out.warnings:
+        print(f"{args.take}: warning: {text}", file=sys.stderr)
+    save_take(args.output, Take("angles", out.rate, body.names, body.class_name, out.angles, out.root_at,
+                                source=f"marionette solve {Path(args.take).name} --tracker {tracker.name}",
+                                meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
+    print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
+          f"{out.seen:.0%} of group samples seen", file=sys.stderr)
+    return OK
