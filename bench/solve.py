@@ -5,7 +5,7 @@ limits (every joint swinging at its own rate, the root travelling and turning), 
 runtime's forward kinematics. The subject is `runtime.solve.solve` on all of them. The baseline
 is the thesis's program, frame by frame and joint by joint: the parent's 4x4 world transform
 inverted with numpy, the point brought into it, angles by `math.atan2` on scalars, the same
-choices as the solver (solve_plan's steps, the branch rule; no look-ahead, which changes angles
+choices as the solver (solve.plan's steps, the branch rule; no look-ahead, which changes angles
 but never positions). It is slow, so it runs on the first 2,000 frames and is compared per frame.
 
 Checked: the solver reproduces every input point within 1e-6 m, and the loop's angles put every

@@ -1,4 +1,4 @@
-"""Filtering and gap filling (tracking.filters, tracking.gaps) against the real Vicon file.
+"""Filtering and gap filling (tracking.solving.filters, tracking.solving.gaps) against the real Vicon file.
 
 The acceptance test blanks 0.2 s windows of the right elbow marker where it was seen, fills
 them and compares with what the cameras saw; linear interpolation on the same windows is the

@@ -1,4 +1,4 @@
-"""The live pipeline (tracking.live): simulated frames solved one at a time against the truth and the
+"""The live pipeline (tracking.solving.live): simulated frames solved one at a time against the truth and the
 offline pipeline, holds through hidden LEDs, the recorder's thread, `marionette record --scene` over a
 real pseudo-terminal, and the preview's plumbing in an offscreen window (docs/recording.md)."""
 

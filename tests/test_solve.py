@@ -340,7 +340,7 @@ def test_warnings_false_skips_only_the_length_check(human):
 
 
 def test_blocks_of_frames_solve_as_one(human, monkeypatch):
-    """Long takes are solved a block of frames at a time (solve_rows.blocks); cut small, the blocks
+    """Long takes are solved a block of frames at a time (solve.rows.blocks); cut small, the blocks
     give the same angles, root translations and warnings."""
     import marionette_lang.runtime.solve.rows as rows
 

@@ -1,6 +1,6 @@
 """`take "FILE.mtake" via TRACKER [offset N] [from M]` (issue 5): a suit recording played on a figure.
 
-The processing pipeline (tracking.pipeline) is replaced here by a stand-in returning known angles,
+The processing pipeline (tracking.solving.pipeline) is replaced here by a stand-in returning known angles,
 so these tests pin what the compiler does around it: the interface it calls, resampling from the
 take's rate to the scene's, the sync offset, warnings and errors. The error paths that never reach
 the pipeline are also fixtures in tests/fixtures/errors/tracked_take_errors.mar.
@@ -46,7 +46,7 @@ class PipelineError(RecordingError):
 
 @dataclass
 class FakePipeline:
-    """`tracking.pipeline` with `process_take` returning `angles` at `rate` Hz, or raising `error`."""
+    """`tracking.solving.pipeline` with `process_take` returning `angles` at `rate` Hz, or raising `error`."""
 
     angles: np.ndarray
     root_at: np.ndarray
@@ -256,7 +256,7 @@ def test_npz_takes_accept_an_offset(tmp_path: Path) -> None:
 
 
 def test_a_missing_recording_through_the_real_pipeline(tmp_path: Path) -> None:
-    """The one test that imports tracking.pipeline itself: its PipelineError becomes E126."""
+    """The one test that imports tracking.solving.pipeline itself: its PipelineError becomes E126."""
     import marionette_lang.tracking.solving.pipeline  # noqa: F401  (the real module, never skipped)
     figure, diags = compile_take(tmp_path)
     assert figure is None and codes(diags) == ["E126"], [diags.render(d) for d in diags.items]

@@ -1,6 +1,6 @@
 """Choosing between the two solutions a direction leaves, and making angles continuous over frames.
 
-Angles are (3, F) rows (solve_rows); a direction's two branches come as one (2, 3, F) pair, so
+Angles are (3, F) rows (solve.rows); a direction's two branches come as one (2, 3, F) pair, so
 that both are judged in the same passes. Limits are read modulo whole turns: the final shift
 toward the limit range (`continuous`) happens once, over all frames, after the walk.
 """

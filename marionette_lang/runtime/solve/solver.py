@@ -158,7 +158,7 @@ def _turn(step: Step, walk: Walk) -> Turn:
 
 @lru_cache(maxsize=32)
 def steps_for(body: Body) -> tuple[Step, ...]:
-    """The walk for a body (solve_plan), with tie-breaking children for its ambiguous joints."""
+    """The walk for a body (solve.plan), with tie-breaking children for its ambiguous joints."""
     return with_judges(plan(body))
 
 

@@ -11,7 +11,7 @@ from marionette_lang.runtime.solve.rows import untransform
 
 @dataclass(eq=False)
 class Walk:
-    """What a step sees: the observed points and its parent's solved frame, in rows (solve_rows)."""
+    """What a step sees: the observed points and its parent's solved frame, in rows (solve.rows)."""
 
     points: np.ndarray  # (S, 3, F), zero where unobserved
     seen: np.ndarray  # (S, F) bool

@@ -63,7 +63,7 @@ def garment(body: Body, segments: tuple[str, ...] | None = None, per_group: int 
     groups = np.array([body.index(n) for n in chosen], dtype=np.int64)
     if len(groups) * per_group > 128:
         raise ValueError(f"{len(groups) * per_group} LEDs do not fit the protocol's 128 ids")
-    angle = np.tile(2 * np.pi * np.arange(per_group) / per_group, len(groups))  # tracking.groups' convention
+    angle = np.tile(2 * np.pi * np.arange(per_group) / per_group, len(groups))  # tracking.solving.groups' convention
     return Garment(groups, np.repeat(groups, per_group), np.repeat(np.arange(len(groups)), per_group), angle)
 
 

@@ -7,7 +7,7 @@ past is known, so `CausalLowpass` runs forward only and lags by `latency_frames`
 
 Missing samples are NaN. A filter cannot run through a gap (NaN would poison every later
 output), so the offline filter smooths each run of seen samples on its own and leaves NaN as
-NaN; fill gaps first (`tracking.gaps`) to filter through them.
+NaN; fill gaps first (`tracking.solving.gaps`) to filter through them.
 """
 
 from __future__ import annotations

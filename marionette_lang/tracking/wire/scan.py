@@ -55,7 +55,7 @@ class FrameBatch:
 
     def codes(self) -> np.ndarray:
         """(F, cameras, 128 ids, 2) int16 codes with MISSING where an id was unseen or not sent,
-        the layout tracking.camera.dequantize reads."""
+        the layout tracking.optics.camera.dequantize reads."""
         out = np.full((len(self), int(self.cameras.max(initial=1)), MAX_SAMPLES, 2), MISSING, np.int16)
         frame = np.repeat(np.arange(len(self)), self.first[1:] - self.first[:-1])
         cam = np.repeat(np.tile(np.arange(MAX_CAMERAS), len(self)), self.counts.ravel())
