@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from walk_takes import walk_take
 
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
@@ -30,7 +31,6 @@ from marionette_lang.runtime.walk import (
     points_at,
     walk_frame_count,
     walk_points,
-    walk_take,
     walk_times,
 )
 from marionette_lang.runtime.walk_map import WALK_SEGMENTS, figure_torso, missing_segments, rest_distal, walk_targets

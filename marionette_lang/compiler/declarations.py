@@ -8,57 +8,19 @@ declaration of a name is an error pointing at both.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from lark import Token, Tree
 
 from marionette_lang.compiler.repeats import check_repeats
+from marionette_lang.compiler.scopes import Scopes
 from marionette_lang.compiler.source import Loaded
 from marionette_lang.compiler.syntax import first_token, head_span
-from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
-
-KIND_OF = {"class_decl": "body", "species_decl": "body", "pose_decl": "pose",
-           "script_decl": "script", "scene_decl": "scene", "tracker_decl": "tracker"}
-
-
-@dataclass(frozen=True)
-class Decl:
-    name: str  # the table key: the plain name, or `PREFIX.name` in a module brought in `as PREFIX`
-    tree: Tree
-    path: str
-    span: Span
-
-    @property
-    def kind(self) -> str:
-        return self.tree.data.removesuffix("_decl")
-
-
-@dataclass
-class Table:
-    body: dict[str, Decl] = field(default_factory=dict)
-    pose: dict[str, Decl] = field(default_factory=dict)
-    script: dict[str, Decl] = field(default_factory=dict)
-    scene: dict[str, Decl] = field(default_factory=dict)
-    tracker: dict[str, Decl] = field(default_factory=dict)
-    scene_order: dict[str, list[str]] = field(default_factory=dict)  # per file, for --scene defaults
-    claimed: set[Span] = field(default_factory=set)  # references compiler.scopes already reported
-    reported: set[Diagnostic] = field(default_factory=set)  # what it reported there
-
-    @property
-    def classes(self) -> list[str]:
-        return [n for n, d in self.body.items() if d.kind == "class"]
-
-    def drop_repeats(self, diags: Diagnostics) -> None:
-        """Drop the later stages' "unknown" errors at references compiler.scopes reported itself."""
-        if self.claimed:
-            diags.items[:] = [d for d in diags.items if d in self.reported
-                              or not (d.code == "E030" and d.span in self.claimed)]
+from marionette_lang.compiler.table import KIND_OF, Decl, Table
+from marionette_lang.core.diagnostics import Diagnostics
 
 
 def collect(loaded: Loaded, diags: Diagnostics) -> Table:
-    from marionette_lang.compiler.scopes import Scopes
-
     table = Table()
     scopes = Scopes(loaded, table, diags)
     decls: dict[Path, list[tuple[str, Decl]]] = {}

@@ -14,6 +14,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from marionette_lang.compiler.paths import display
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.names import did_you_mean
 
@@ -42,8 +43,6 @@ def find_project(entry: Path, diags: Diagnostics) -> Project:
 
 def _read_config(path: Path, diags: Diagnostics) -> str | None:
     """The project name from marionette.toml; its errors are E137, unknown keys W137."""
-    from marionette_lang.compiler.source import display
-
     shown = display(path)
     try:
         text = path.read_text(encoding="utf-8")

@@ -17,9 +17,10 @@ from pathlib import Path
 
 from lark import Token, Tree
 
-from marionette_lang.compiler.declarations import KIND_OF, Decl, Table
-from marionette_lang.compiler.source import STD_DIR, Alias, Loaded, display, location, named
+from marionette_lang.compiler.paths import STD_DIR, display, location, named
+from marionette_lang.compiler.source import Alias, Loaded
 from marionette_lang.compiler.syntax import span
+from marionette_lang.compiler.table import KIND_OF, Decl, Table
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.core.names import did_you_mean
 

@@ -9,7 +9,6 @@ Include cycles are reported with the whole chain; a file reached twice (a diamon
 from __future__ import annotations
 
 import codecs
-import os
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -19,42 +18,19 @@ from pathlib import Path
 from lark import Tree
 
 from marionette_lang import LANGUAGE_VERSIONS
+from marionette_lang.compiler.paths import STD_DIR, display, named
 from marionette_lang.compiler.project import Project, escape, find_project
 from marionette_lang.compiler.syntax import child, span, tokens
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.grammar import ParsedFile, parse
 
-STD_DIR = Path(__file__).resolve().parent.parent / "std"
 _UNSAVED: ContextVar[Mapping[Path, str] | None] = ContextVar("unsaved", default=None)  # see `unsaved`
 MAX_FILE_BYTES = 16 * 1024 * 1024
 # The hint of E130 to E132. The language server words the flag part its own way (lsp.checks).
 OUTSIDE_ROOT_FLAG = "pass --allow-outside-root"
 OUTSIDE_ROOT_HINT = ("keep used files inside the project (the folder of marionette.toml, else of the compiled file), "
                      f"or {OUTSIDE_ROOT_FLAG}")
-
-
-def display(path: Path) -> str:
-    """A path as users typed it: relative to the working directory when inside it."""
-    try:
-        rel = os.path.relpath(path)
-    except ValueError:
-        return str(path)
-    return str(path) if rel.startswith("..") else rel
-
-
-def named(path: Path | str) -> str:
-    """A file as messages name it: `std.human` for a file of the standard library (its install path
-    says nothing to the user), else as `display` shows it. A str is a path as `display` gave it."""
-    file = Path(os.path.abspath(path))
-    if file.parent == STD_DIR and file.suffix == ".mar":
-        return f"std.{file.stem}"
-    return display(path) if isinstance(path, Path) else path
-
-
-def location(where: Span) -> str:
-    """`path:line` of a span for a message, with the standard library named as `named` does."""
-    return f"{named(where.path)}:{where.line}"
 
 
 def std_modules() -> list[str]:

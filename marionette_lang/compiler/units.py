@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
 
 from lark import Token
 
@@ -30,17 +29,6 @@ UNITS: dict[str, tuple[str, float]] = {
 }
 EXAMPLES = {LENGTH: "12cm", ANGLE: "90deg", TIME: "0.5s", RATE: "30fps", SPEED: "1.2m/s"}
 _NUMBER = re.compile(r"([+-]?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][+-]?\d+)?)(.*)")
-
-
-@dataclass(frozen=True)
-class Quantity:
-    """A number as written: its value in base units, its kind, its unit text and span."""
-
-    value: float
-    kind: str
-    unit: str
-    text: str
-    span: Span
 
 
 def split(text: str) -> tuple[str, str]:

@@ -7,19 +7,15 @@ mapped onto the figure's body (runtime.walk_map) and solved to angles (runtime.s
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from lark import Token, Tree
 
 from marionette_lang.compiler import units
+from marionette_lang.compiler.samples import SampleChecks
 from marionette_lang.compiler.syntax import span, subtrees
 from marionette_lang.core.diagnostics import Span
 from marionette_lang.core.ir import Body, Samples
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.walk import TIMINGS
-
-if TYPE_CHECKING:
-    from marionette_lang.compiler.motion import MotionSources
 
 OPTIONS = {
     "torso": units.LENGTH, "hip_excursion": units.LENGTH, "shoulder_excursion": units.LENGTH,
@@ -28,7 +24,7 @@ OPTIONS = {
 MAX_WALK_FRAMES = 1_000_000
 
 
-def read_walk(src: MotionSources, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
+def read_walk(src: SampleChecks, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
     from marionette_lang.runtime.solve import solve
     from marionette_lang.runtime.walk import WalkParams, walk_frame_count, walk_points
     from marionette_lang.runtime.walk_map import figure_torso, missing_segments, walk_targets

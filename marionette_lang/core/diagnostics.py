@@ -37,6 +37,11 @@ class Diagnostics:
 
     items: list[Diagnostic] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)
+    # What `items` holds, for `_add`'s repeat check without a list scan. Rebuilt when `items` changed
+    # length behind its back (stages filter it in place, diff appends to it); an edit that keeps the
+    # length (one removed and one appended before the next add) would leave it stale.
+    _seen: set[Diagnostic] = field(default_factory=set, init=False, repr=False, compare=False)
+    _seen_count: int = field(default=0, init=False, repr=False, compare=False)
 
     def error(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
         self._add(Diagnostic("error", code, message, span, hint))
@@ -45,8 +50,12 @@ class Diagnostics:
         self._add(Diagnostic("warning", code, message, span, hint))
 
     def _add(self, diag: Diagnostic) -> None:
-        if diag not in self.items:  # a shared file seen twice must not repeat itself
+        if self._seen_count != len(self.items):
+            self._seen, self._seen_count = set(self.items), len(self.items)
+        if diag not in self._seen:  # a shared file seen twice must not repeat itself
+            self._seen.add(diag)
             self.items.append(diag)
+            self._seen_count += 1
 
     @property
     def errors(self) -> list[Diagnostic]:
@@ -95,10 +104,3 @@ def render(diag: Diagnostic, sources: dict[str, str]) -> str:
         lines.append(f"  hint: {diag.hint}")
     return "\n".join(lines)
 
-
-class InputError(Exception):
-    """Raised only at the end of a stage whose errors make later stages meaningless."""
-
-    def __init__(self, diagnostics: Diagnostics):
-        super().__init__(f"{len(diagnostics.errors)} error(s)")
-        self.diagnostics = diagnostics

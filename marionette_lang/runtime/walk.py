@@ -14,8 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.core.take import Take
-
 WALK_POINTS = ("head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist", "right_wrist",
                "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle")
 TIMINGS = ("angular", "even")
@@ -152,13 +150,6 @@ def walk_points(params: WalkParams, fps: float) -> np.ndarray:
     pelvis centre, the mean of the hips, starts there), ground z = 0. The left foot lands at
     frame 0 and the last step ends on the last frame."""
     return points_at(params, walk_times(params, fps))
-
-
-def walk_take(params: WalkParams, fps: float) -> Take:
-    """The 13 points as a point take (untyped, like markers), for the tracking simulator."""
-    meta = {name: str(getattr(params, name)) for name in WalkParams.__dataclass_fields__}
-    return Take(kind="points", fps=float(fps), names=WALK_POINTS, points=walk_points(params, fps),
-                source="marionette walk simulation", meta=meta)
 
 
 def points_at(params: WalkParams, t: np.ndarray) -> np.ndarray:

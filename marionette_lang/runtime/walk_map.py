@@ -19,6 +19,7 @@ from marionette_lang.core.ir import Body
 from marionette_lang.runtime.evaluate import joint_of_segment
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import skeleton
+from marionette_lang.runtime.vectors import unit
 from marionette_lang.runtime.walk import MAX_REACH, WALK_POINTS
 
 WALK_SEGMENTS: dict[str, str] = {
@@ -86,9 +87,9 @@ def walk_targets(body: Body, points: np.ndarray) -> np.ndarray:
     seg = {s.name: i for i, s in enumerate(body.segments)}
     hips_w = _mid(pts, None, ("left_hip", "right_hip"))
     shoulders_w = _mid(pts, None, ("left_shoulder", "right_shoulder"))
-    spine = _unit(shoulders_w - hips_w)
+    spine = unit(shoulders_w - hips_w)
     hips_r, shoulders_r = _mid(rest, body, PELVIS), _mid(rest, body, GIRDLE)
-    spine_r = _unit(shoulders_r - hips_r)
+    spine_r = unit(shoulders_r - hips_r)
     centre_r = rest[seg["center_hip"]]
     # The thesis's center hip: along the walker's spine, where the figure's lies along its own.
     rise = shoulders_r - hips_r
@@ -114,11 +115,11 @@ def walk_targets(body: Body, points: np.ndarray) -> np.ndarray:
         elif s.name in SPINE:
             out[:, i] = start + s.length * spine
         elif s.name == "head":
-            out[:, i] = start + s.length * _unit(pts[:, _P["head"]] - shoulders_w)
+            out[:, i] = start + s.length * unit(pts[:, _P["head"]] - shoulders_w)
         elif s.name.endswith(("_arm", "_forearm")):
             side, part = s.name.split("_", 1)
             near, far = ("shoulder", "elbow") if part == "arm" else ("elbow", "wrist")
-            out[:, i] = start + s.length * _unit(pts[:, _P[f"{side}_{far}"]] - pts[:, _P[f"{side}_{near}"]])
+            out[:, i] = start + s.length * unit(pts[:, _P[f"{side}_{far}"]] - pts[:, _P[f"{side}_{near}"]])
     return out
 
 
@@ -156,14 +157,14 @@ def _legs(body: Body, pts: np.ndarray, rest: np.ndarray, seg: dict[str, int], pe
     for side in SIDES:
         hip[side] = centre + offset[side]
         h, k, a = (pts[:, _P[f"{side}_{j}"]] for j in ("hip", "knee", "ankle"))
-        bend = _across(k - h, _unit(a - h))
+        bend = _across(k - h, unit(a - h))
         thigh, leg = body.segments[seg[f"{side}_thigh"]].length, body.segments[seg[f"{side}_leg"]].length
         gap = ankle[side] - hip[side]
         dist = np.minimum(np.linalg.norm(gap, axis=1), MAX_REACH * (thigh + leg))
-        aim = _unit(gap)
+        aim = unit(gap)
         plane = _across(bend, aim)
         plane = np.where(np.linalg.norm(plane, axis=1, keepdims=True) > 1e-9, plane, pelvis[:, :, 0])
-        plane = _unit(plane)
+        plane = unit(plane)
         cos = np.clip(_ratio(thigh**2 + dist**2 - leg**2, 2.0 * thigh * dist, 1.0), -1.0, 1.0)
         out[f"{side}_thigh"] = hip[side] + thigh * (cos[:, None] * aim + np.sqrt(1.0 - cos * cos)[:, None] * plane)
         out[f"{side}_leg"] = hip[side] + dist[:, None] * aim
@@ -176,10 +177,10 @@ def _frame(ends: np.ndarray, spine: np.ndarray, square: bool = False) -> np.ndar
     made square to y (or, `square`, z the spine itself and y made square to it), x = y cross z."""
     if square:
         z = spine
-        y = _unit(_across(ends, z))
+        y = unit(_across(ends, z))
     else:
-        y = _unit(ends)
-        z = _unit(_across(spine, y))
+        y = unit(ends)
+        z = unit(_across(spine, y))
     return np.stack([np.cross(y, z), y, z], axis=-1)
 
 
@@ -190,14 +191,9 @@ def _tilt(frame: np.ndarray) -> np.ndarray:
     return np.stack([c * x - s * z, y, c * z + s * x], axis=-1)
 
 
-def _across(v: np.ndarray, unit: np.ndarray) -> np.ndarray:
-    """The part of v perpendicular to the unit vector(s)."""
-    return v - np.sum(v * unit, axis=-1, keepdims=True) * unit
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    """Unit vectors; a zero vector (from a zero-length segment) stays zero."""
-    return _ratio(v, np.linalg.norm(v, axis=-1, keepdims=True), 0.0)
+def _across(v: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The part of v perpendicular to the unit vector(s) `direction`."""
+    return v - np.sum(v * direction, axis=-1, keepdims=True) * direction
 
 
 def _ratio(a: np.ndarray, b: np.ndarray, fallback: float) -> np.ndarray:

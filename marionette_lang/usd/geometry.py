@@ -23,6 +23,7 @@ from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skeleton import Skeleton
 from marionette_lang.runtime.skinning import pose_points, pose_vectors
+from marionette_lang.usd.specs import attr
 
 CLOUD_WIDTH = 0.006  # metres: the diameter of every cloud point
 STICK_WIDTH = 0.01  # metres: the width of every stick
@@ -102,19 +103,6 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32) + np.float32(0)
 
 
-def _attr(prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: object = None,
-          uniform: bool = False, interpolation: str | None = None, element_size: int | None = None
-          ) -> Sdf.AttributeSpec:
-    spec = Sdf.AttributeSpec(prim, name, type_name, Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
-    if value is not None:
-        spec.default = value
-    if interpolation is not None:
-        spec.SetInfo(UsdGeom.Tokens.interpolation, interpolation)
-    if element_size is not None:
-        spec.SetInfo(UsdGeom.Tokens.elementSize, element_size)
-    return spec
-
-
 def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
     """The bounds of `points` padded by half the width, as UsdGeom computes a points extent."""
     if len(points) == 0:  # an empty range, as UsdGeom computes it for no points
@@ -129,12 +117,12 @@ def _bind(prim: Sdf.PrimSpec, skeleton: Sdf.Path, joints: np.ndarray) -> None:
     """Rigid UsdSkel binding: one joint per point with weight 1, identity geomBindTransform."""
     prim.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["SkelBindingAPI"]))
     count = len(joints)
-    _attr(prim, "primvars:skel:geomBindTransform", T.Matrix4d, Gf.Matrix4d(1.0))
-    _attr(prim, "primvars:skel:jointIndices", T.IntArray,
-          Vt.IntArray.FromNumpy(np.ascontiguousarray(joints, dtype=np.int32)),
-          interpolation=UsdGeom.Tokens.vertex, element_size=1)
-    _attr(prim, "primvars:skel:jointWeights", T.FloatArray, Vt.FloatArray.FromNumpy(np.ones(count, np.float32)),
-          interpolation=UsdGeom.Tokens.vertex, element_size=1)
+    attr(prim, "primvars:skel:geomBindTransform", T.Matrix4d, Gf.Matrix4d(1.0))
+    attr(prim, "primvars:skel:jointIndices", T.IntArray,
+         Vt.IntArray.FromNumpy(np.ascontiguousarray(joints, dtype=np.int32)),
+         interpolation=UsdGeom.Tokens.vertex, element_size=1)
+    attr(prim, "primvars:skel:jointWeights", T.FloatArray, Vt.FloatArray.FromNumpy(np.ones(count, np.float32)),
+         interpolation=UsdGeom.Tokens.vertex, element_size=1)
     rel = Sdf.RelationshipSpec(prim, "skel:skeleton", False)
     rel.targetPathList.explicitItems = [skeleton]
 
@@ -149,18 +137,18 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
     baked = transforms is not None
     cloud_bind = pose_points(geo.cloud_local, geo.cloud_joint, bind)
     cloud = Sdf.PrimSpec(root, "Cloud", Sdf.SpecifierDef, "Points")
-    points = _attr(cloud, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(cloud_bind)))
-    normals = _attr(cloud, "normals", T.Normal3fArray,
-                    Vt.Vec3fArray.FromNumpy(_f32(pose_vectors(geo.cloud_normals, geo.cloud_joint, bind))),
-                    interpolation=UsdGeom.Tokens.vertex)
+    points = attr(cloud, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(cloud_bind)))
+    normals = attr(cloud, "normals", T.Normal3fArray,
+                   Vt.Vec3fArray.FromNumpy(_f32(pose_vectors(geo.cloud_normals, geo.cloud_joint, bind))),
+                   interpolation=UsdGeom.Tokens.vertex)
     # One width per point rather than a constant one: UsdGeom's own extent computation for
     # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
-    _attr(cloud, "widths", T.FloatArray,
-          Vt.FloatArray.FromNumpy(np.full(geo.cloud_count, CLOUD_WIDTH, dtype=np.float32)),
-          interpolation=UsdGeom.Tokens.vertex)
-    _attr(cloud, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray.FromNumpy(_f32(geo.cloud_colors)),
-          interpolation=UsdGeom.Tokens.vertex)
-    extent = _attr(cloud, "extent", T.Float3Array, _extent(cloud_bind, CLOUD_WIDTH))
+    attr(cloud, "widths", T.FloatArray,
+         Vt.FloatArray.FromNumpy(np.full(geo.cloud_count, CLOUD_WIDTH, dtype=np.float32)),
+         interpolation=UsdGeom.Tokens.vertex)
+    attr(cloud, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray.FromNumpy(_f32(geo.cloud_colors)),
+         interpolation=UsdGeom.Tokens.vertex)
+    extent = attr(cloud, "extent", T.Float3Array, _extent(cloud_bind, CLOUD_WIDTH))
     if baked:
         assert times is not None
         _bake(layer, points.path, extent.path, geo.cloud_local, geo.cloud_joint, CLOUD_WIDTH, transforms, times,
@@ -170,13 +158,13 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
 
     stick_bind = pose_points(geo.stick_local, geo.stick_joint, bind)
     sticks = Sdf.PrimSpec(root, "Sticks", Sdf.SpecifierDef, "BasisCurves")
-    _attr(sticks, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
-    _attr(sticks, "curveVertexCounts", T.IntArray, Vt.IntArray.FromNumpy(np.full(geo.stick_count, 2, np.int32)))
-    points = _attr(sticks, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(stick_bind)))
-    _attr(sticks, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
-    _attr(sticks, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)]),
-          interpolation=UsdGeom.Tokens.constant)
-    extent = _attr(sticks, "extent", T.Float3Array, _extent(stick_bind, STICK_WIDTH))
+    attr(sticks, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
+    attr(sticks, "curveVertexCounts", T.IntArray, Vt.IntArray.FromNumpy(np.full(geo.stick_count, 2, np.int32)))
+    points = attr(sticks, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(stick_bind)))
+    attr(sticks, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
+    attr(sticks, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)]),
+         interpolation=UsdGeom.Tokens.constant)
+    extent = attr(sticks, "extent", T.Float3Array, _extent(stick_bind, STICK_WIDTH))
     if baked:
         assert times is not None
         _bake(layer, points.path, extent.path, geo.stick_local, geo.stick_joint, STICK_WIDTH, transforms, times)

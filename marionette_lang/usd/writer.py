@@ -18,6 +18,7 @@ from pxr import Gf, Sdf, UsdGeom, Vt
 from marionette_lang.core.ir import Camera, Figure, Scene
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.usd.arrays import FigureArrays, figure_arrays
+from marionette_lang.usd.specs import attr
 
 CAMERA_FOCAL_LENGTH = 50.0  # any value works: only aperture / focal length matters
 FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
@@ -45,18 +46,9 @@ def look_at(eye: tuple[float, float, float], target: tuple[float, float, float])
     return m
 
 
-def _attr(prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: object = None,
-          uniform: bool = False) -> Sdf.AttributeSpec:
-    spec = Sdf.AttributeSpec(prim, name, type_name,
-                             Sdf.VariabilityUniform if uniform else Sdf.VariabilityVarying)
-    if value is not None:
-        spec.default = value
-    return spec
-
-
 def _xform(prim: Sdf.PrimSpec, matrix: np.ndarray) -> None:
-    _attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, gf_matrix(matrix))
-    _attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
+    attr(prim, "xformOp:transform", Sdf.ValueTypeNames.Matrix4d, gf_matrix(matrix))
+    attr(prim, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Vt.TokenArray(["xformOp:transform"]), uniform=True)
 
 
 def _figure(layer: Sdf.Layer, parent: Sdf.PrimSpec, figure: Figure, arrays: FigureArrays,
@@ -68,17 +60,17 @@ def _figure(layer: Sdf.Layer, parent: Sdf.PrimSpec, figure: Figure, arrays: Figu
     skel = Sdf.PrimSpec(root, "Skeleton", Sdf.SpecifierDef, "Skeleton")
     skel.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["SkelBindingAPI"]))
     joints = Vt.TokenArray(list(arrays.skel.paths))
-    _attr(skel, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
-    _attr(skel, "bindTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.bind_world), uniform=True)
-    _attr(skel, "restTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.rest_local), uniform=True)
+    attr(skel, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
+    attr(skel, "bindTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.bind_world), uniform=True)
+    attr(skel, "restTransforms", Sdf.ValueTypeNames.Matrix4dArray, matrix_array(arrays.rest_local), uniform=True)
     rel = Sdf.RelationshipSpec(skel, "skel:animationSource")
     motion_path = skel.path.AppendChild("Motion")
     rel.targetPathList.explicitItems = [motion_path]
     motion = Sdf.PrimSpec(skel, "Motion", Sdf.SpecifierDef, "SkelAnimation")
-    _attr(motion, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
-    tr = _attr(motion, "translations", Sdf.ValueTypeNames.Float3Array)
-    ro = _attr(motion, "rotations", Sdf.ValueTypeNames.QuatfArray)
-    sc = _attr(motion, "scales", Sdf.ValueTypeNames.Half3Array)
+    attr(motion, "joints", Sdf.ValueTypeNames.TokenArray, joints, uniform=True)
+    tr = attr(motion, "translations", Sdf.ValueTypeNames.Float3Array)
+    ro = attr(motion, "rotations", Sdf.ValueTypeNames.QuatfArray)
+    sc = attr(motion, "scales", Sdf.ValueTypeNames.Half3Array)
     times = frames.tolist()
     _samples(layer, tr.path, times, map(Vt.Vec3fArray.FromNumpy, arrays.translations))
     _samples(layer, ro.path, times, map(Vt.QuatfArray.FromNumpy, arrays.rotations))
@@ -97,14 +89,14 @@ def _samples(layer: Sdf.Layer, path: Sdf.Path, times: list[float], values: Itera
 def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
     prim = Sdf.PrimSpec(parent, camera.name, Sdf.SpecifierDef, "Camera")
     _xform(prim, look_at(camera.eye, camera.target))
-    _attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
+    attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
     # The thesis's viewbox: clipping at NEAR and FAR, a window SIZE high at distance NEAR. USD
     # gives the field of view as aperture / focal length; the aspect is the 4:3 of the renders.
     vertical = CAMERA_FOCAL_LENGTH * camera.size / camera.near
-    _attr(prim, "focalLength", Sdf.ValueTypeNames.Float, CAMERA_FOCAL_LENGTH)
-    _attr(prim, "verticalAperture", Sdf.ValueTypeNames.Float, vertical)
-    _attr(prim, "horizontalAperture", Sdf.ValueTypeNames.Float, vertical * 4.0 / 3.0)
-    _attr(prim, "clippingRange", Sdf.ValueTypeNames.Float2, Gf.Vec2f(camera.near, camera.far))
+    attr(prim, "focalLength", Sdf.ValueTypeNames.Float, CAMERA_FOCAL_LENGTH)
+    attr(prim, "verticalAperture", Sdf.ValueTypeNames.Float, vertical)
+    attr(prim, "horizontalAperture", Sdf.ValueTypeNames.Float, vertical * 4.0 / 3.0)
+    attr(prim, "clippingRange", Sdf.ValueTypeNames.Float2, Gf.Vec2f(camera.near, camera.far))
 
 
 def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:

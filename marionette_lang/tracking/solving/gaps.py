@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from marionette_lang.core.ir import AXES, Body
+from marionette_lang.runtime.vectors import unit
 
 HISTORY, TWO_BONE, RIGID, UNFILLED = "history", "two-bone", "rigid", "unfilled"
 
@@ -144,20 +145,16 @@ def _spline(at: np.ndarray, values: np.ndarray, query: np.ndarray) -> np.ndarray
     return out.reshape(len(query), *values.shape[1:])
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 def _frame(a: np.ndarray, c: np.ndarray, axis0: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, ...]:
     """Per frame: the proximal-distal axis u and a swivel basis e1, e2 around it.
 
     e1 is `ref` (perpendicular to `axis0`) carried by the smallest rotation that takes axis0 to
     u, so the basis turns with the limb without twisting; a lab-fixed reference projected onto
     the plane would spin wherever the axis swings past it (measured: 250 mm errors)."""
-    u = _unit(c - a)
+    u = unit(c - a)
     cos, w = np.sum(u * axis0, axis=-1, keepdims=True), np.cross(axis0, u)
     e1 = cos * ref + np.cross(w, ref) + w * (np.sum(w * ref, axis=-1, keepdims=True) / np.maximum(1 + cos, 1e-9))
-    e1 = _unit(e1 - np.sum(u * e1, axis=-1, keepdims=True) * u)
+    e1 = unit(e1 - np.sum(u * e1, axis=-1, keepdims=True) * u)
     return u, e1, np.cross(u, e1)
 
 
@@ -187,8 +184,8 @@ def _fill_chain(pts: np.ndarray, chain: Chain, ia: int, ib: int, ic: int, start:
         return None
     a, b, c = pts[ctx, ia], pts[ctx, ib], pts[ctx, ic]
     near = ctx[np.argmin(np.abs(ctx - start))]
-    axis0 = _unit(pts[near, ic] - pts[near, ia])
-    ref = _unit(pts[near, ib] - pts[near, ia])
+    axis0 = unit(pts[near, ic] - pts[near, ia])
+    ref = unit(pts[near, ib] - pts[near, ia])
     _, e1, e2 = _frame(a, c, axis0, ref)
     arm = b - a
     swivel = np.unwrap(np.arctan2(np.sum(arm * e2, -1), np.sum(arm * e1, -1)))
@@ -227,7 +224,7 @@ def _fill_rigid(pts: np.ndarray, j: int, partners: list[tuple[int, float]], star
     for _ in range(8):  # alternating projections onto each seen partner's sphere
         for p, dist in partners:
             here = np.isfinite(pts[t, p, 0])[:, None]
-            guess = np.where(here, pts[t, p] + dist * _unit(guess - pts[t, p]), guess)
+            guess = np.where(here, pts[t, p] + dist * unit(guess - pts[t, p]), guess)
     pts[t, j] = guess
     return True
 

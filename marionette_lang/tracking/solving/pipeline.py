@@ -19,6 +19,7 @@ from marionette_lang.core.ir import AXES, Body, RecordingError, Tracker
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.solve import solve
+from marionette_lang.runtime.vectors import unit
 from marionette_lang.tracking.optics.camera import Rig, RigError, dequantize, load_rig
 from marionette_lang.tracking.optics.triangulate import reconstruct
 from marionette_lang.tracking.solving.filters import lowpass_offline, midpoint
@@ -147,9 +148,9 @@ def derived_mid(a: np.ndarray, b: np.ndarray, rest_ab: np.ndarray, rest_point: n
     the body has turned about their line, so that turn is taken as at rest: a pelvis tilted 10
     degrees puts the center hip 14 mm off. A group on the segment itself (a belt) has no such
     error (docs/solving-takes.md)."""
-    was = _unit(rest_ab[0] - rest_ab[1])
+    was = unit(rest_ab[0] - rest_ab[1], np.nan)
     offset = rest_point - (rest_ab[0] + rest_ab[1]) / 2
-    return midpoint(a, b) + _turn(offset, was, _unit(a - b))
+    return midpoint(a, b) + _turn(offset, was, unit(a - b, np.nan))
 
 
 def _turn(v: np.ndarray, was: np.ndarray, now: np.ndarray) -> np.ndarray:
@@ -159,11 +160,6 @@ def _turn(v: np.ndarray, was: np.ndarray, now: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         k = np.where(sin > 1e-12, axis / sin, 0.0)
     return v * cos + np.cross(k, v) * sin + k * (k * v).sum(-1, keepdims=True) * (1 - cos)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 def _coincident(points: np.ndarray, body: Body) -> np.ndarray:
