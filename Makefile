@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 EXAMPLES := $(wildcard examples/*.mar)
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint architecture editors clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
@@ -39,6 +39,12 @@ bench: $(VENV)/.installed-test
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check marionette_lang tests bench
+
+architecture: $(BIN)/python  # rewrite docs/architecture.md's picture of the packages from their imports
+	$(BIN)/python tests/architecture.py
+
+editors: $(VENV)/.installed  # rewrite the TextMate grammars in editors/textmate from the lexer's rules
+	$(BIN)/python -m marionette_lang.highlight.textmate
 
 clean:
 	rm -rf $(VENV) out .pytest_cache

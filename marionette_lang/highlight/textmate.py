@@ -1,17 +1,16 @@
 """The TextMate grammar for `.mar` files, built from the lexer's rule table.
 
-`python -m marionette_lang.highlight.textmate [DIR]` writes marionette.tmLanguage.json (VS Code,
-and any editor reading JSON grammars) and marionette.tmLanguage (the plist form Sublime Text
-and TextMate load) into DIR, by default editors/textmate; `--check` only reports whether the
-files there are current. All regexes stay within what Oniguruma and Python's `re` share.
+`python -m marionette_lang.highlight.textmate` (or `make editors`) writes marionette.tmLanguage.json
+(VS Code, and any editor reading JSON grammars) and marionette.tmLanguage (the plist form Sublime
+Text and TextMate load) into editors/textmate; tests/test_highlight.py fails while they are stale.
+A developer's script, not a command: it takes no options, so the package's only argument parsing
+stays in the command layer. All regexes stay within what Oniguruma and Python's `re` share.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import plistlib
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -64,22 +63,12 @@ def rendered() -> dict[str, bytes]:
     return {JSON_NAME: (json.dumps(g, indent=2) + "\n").encode(), PLIST_NAME: plistlib.dumps(g, sort_keys=False)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m marionette_lang.highlight.textmate", description=__doc__)
-    ap.add_argument("dir", nargs="?", type=Path, default=DEFAULT_DIR)
-    ap.add_argument("--check", action="store_true", help="exit 1 if the files in DIR are not current")
-    args = ap.parse_args(argv)
-    stale = [name for name, data in rendered().items()
-             if not (args.dir / name).is_file() or (args.dir / name).read_bytes() != data]
-    if args.check:
-        for name in stale:
-            print(f"{args.dir / name} is not current: run {ap.prog}", file=sys.stderr)
-        return 1 if stale else 0
-    args.dir.mkdir(parents=True, exist_ok=True)
+def write(folder: Path = DEFAULT_DIR) -> None:
+    """Write both files into `folder`, creating it if needed."""
+    folder.mkdir(parents=True, exist_ok=True)
     for name, data in rendered().items():
-        (args.dir / name).write_bytes(data)
-    return 0
+        (folder / name).write_bytes(data)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    write()
