@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -110,3 +111,29 @@ def test_check_does_not_import_the_formatter_or_the_diff_engine() -> None:
             f"print(status, [m for m in {HEAVY!r} if m in sys.modules])")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert run.stdout.strip() == "0 []", run.stdout + run.stderr
+
+
+def test_every_command_is_a_module_of_one_shape() -> None:
+    """cli.py lists each command's help line so that `--help` imports none; the module's must agree."""
+    from marionette_lang.cli import COMMANDS, command_module
+
+    for name, command in COMMANDS.items():
+        module = command_module(name)
+        assert (name, command.help) == (module.NAME, module.HELP), module.__name__
+        assert callable(module.arguments) and callable(module.run), module.__name__
+
+
+def _commands_imported(argv: list[str]) -> tuple[int, list[str]]:
+    """main(argv)'s status in a fresh process, and the command-layer modules it imported."""
+    code = ("import json, sys\nfrom marionette_lang.cli import main\n"
+            f"status = main({argv!r})\n"
+            "print(json.dumps([status, sorted(m for m in sys.modules if m.startswith('marionette_lang.commands.'))]))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    status, modules = json.loads(run.stdout.strip().splitlines()[-1])
+    return status, modules
+
+
+def test_only_the_command_asked_for_is_imported() -> None:
+    assert _commands_imported(["--help"]) == (0, ["marionette_lang.commands.options"])
+    assert _commands_imported(["check", str(WAVE)]) == (
+        0, ["marionette_lang.commands.check", "marionette_lang.commands.options"])

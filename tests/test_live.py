@@ -370,10 +370,10 @@ def test_a_failing_solve_is_reported_once_and_the_next_frames_are_solved(setup: 
 
 CLI = """
 import argparse, sys
-from marionette_lang.commands.record import add_parser, run_record
+from marionette_lang.commands import record
 parser = argparse.ArgumentParser()
-add_parser(parser.add_subparsers(dest="command"))
-sys.exit(run_record(parser.parse_args(sys.argv[1:])))
+record.arguments(parser.add_subparsers(dest="command").add_parser(record.NAME))
+sys.exit(record.run(parser.parse_args(sys.argv[1:])))
 """
 
 

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from marionette_lang.cli import build_parser, main
+from marionette_lang.commands.options import load_scene
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks, pose_figure
@@ -95,8 +97,8 @@ def labels_shown(window: PreviewWindow) -> bool:
 
 def open_window(path: Path, *, watch: bool = False, clock: Clock | None = None) -> PreviewWindow:
     args = build_parser().parse_args(["preview", str(path), *(["--watch"] if watch else [])])
-    window, diags = open_preview(args, off_screen=True, echo=False, window_size=(480, 360),
-                                 **({"clock": clock} if clock else {}))
+    window, diags = open_preview(args.file, partial(load_scene, args), watch=args.watch, off_screen=True, echo=False,
+                                 window_size=(480, 360), **({"clock": clock} if clock else {}))
     assert window is not None, [diags.render(d) for d in diags.items]
     return window
 

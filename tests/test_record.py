@@ -346,10 +346,10 @@ def test_damage_stops_the_reader_and_a_writer_appends_after_it(tmp_path: Path) -
 
 CLI = """
 import argparse, sys
-from marionette_lang.commands.record import add_parser, run_record
+from marionette_lang.commands import record
 parser = argparse.ArgumentParser()
-add_parser(parser.add_subparsers(dest="command"))
-sys.exit(run_record(parser.parse_args(sys.argv[1:])))
+record.arguments(parser.add_subparsers(dest="command").add_parser(record.NAME))
+sys.exit(record.run(parser.parse_args(sys.argv[1:])))
 """
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import serial
 
+from marionette_lang.commands import simulate
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.ir import LedGroup, Scene, Tracker
@@ -31,10 +32,8 @@ from marionette_lang.tracking.simulator.leds import (
     segment_ends,
 )
 from marionette_lang.tracking.simulator.simulate import (
-    add_parser,
     encode_stream,
     grid_frames,
-    run_simulate,
     simulate_frames,
     tick_times,
     write_paced,
@@ -277,7 +276,7 @@ def test_grid_batches_of_128_lights(walk: tuple) -> None:
 
 def _cli(tmp_path: Path, *extra: str) -> tuple[int, bytes]:
     parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers())
+    simulate.arguments(parser.add_subparsers().add_parser(simulate.NAME))
     master, slave = os.openpty()
     received = bytearray()
     done = threading.Event()
@@ -295,7 +294,7 @@ def _cli(tmp_path: Path, *extra: str) -> tuple[int, bytes]:
     try:
         args = parser.parse_args(["simulate", *extra, "--port", os.ttyname(slave), "--fast",
                                   "--truth", str(tmp_path / "truth.npz")])
-        code = run_simulate(args)
+        code = simulate.run(args)
         time.sleep(0.3)
     finally:
         done.set()

@@ -11,15 +11,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from marionette_lang.core.exits import Exit
 from marionette_lang.tracking.optics.camera import dequantize, save_rig
 from marionette_lang.tracking.wire.mtake import MtakeError, read_mtake
 from marionette_lang.tracking.wire.protocol import MAX_SAMPLES
 
-OK, INPUT_ERROR = 0, 1
+NAME = "calibrate"
+HELP = "a recorded pass of the calibration grid to rig.json"
 
 
 def grid_observations(codes: np.ndarray, numbers: np.ndarray, lights: int) -> np.ndarray:
@@ -35,25 +36,24 @@ def grid_observations(codes: np.ndarray, numbers: np.ndarray, lights: int) -> np
     return out[:, :, :lights]
 
 
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("calibrate", help="a recorded pass of the calibration grid to rig.json")
-    p.add_argument("take", type=Path, metavar="GRID_TAKE", help="a .mtake of the grid (record while simulate --grid)")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="rig.json")
-    return p
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("take", type=Path, metavar="GRID_TAKE",
+                        help="a .mtake of the grid (record while simulate --grid)")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="rig.json")
 
 
-def run_calibrate(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     from marionette_lang.tracking.optics.calibrate import CalibrationError, calibrate, grid_lights  # scipy: only here
 
     try:
         contents = read_mtake(args.take)
     except (OSError, MtakeError) as exc:
         print(f"{args.take}: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     frames = contents.frames
     if not len(frames):
         print(f"{args.take}: error: the take holds no frames", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     lights = grid_lights()
     observed = grid_observations(frames.codes(), frames.number, len(lights))
     names = [f"cam{c}" for c in range(observed.shape[0])]
@@ -63,11 +63,11 @@ def run_calibrate(args: argparse.Namespace) -> int:
         rig, report = calibrate(lights, list(observed), names)
     except CalibrationError as exc:
         print(f"{args.take}: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     if args.output.suffix != ".json":
         print(f"{args.output}: error: a rig is written as .json", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     save_rig(args.output, rig)
     print(report.text())
     print(f"wrote {args.output} ({len(rig.cameras)} cameras, {len(frames)} frames of {len(lights)} grid lights)")
-    return OK
+    return Exit.OK

@@ -14,15 +14,16 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from marionette_lang.core.exits import Exit
 from marionette_lang.tracking.wire.protocol import BAUD
 from marionette_lang.tracking.wire.record import RecordError, RecordSummary, record
 
-OK, INPUT_ERROR, USAGE, INTERNAL = 0, 1, 2, 3
+NAME = "record"
+HELP = "record the tracker's stream from a serial port to a .mtake take"
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def arguments(p: argparse.ArgumentParser) -> None:
     """`marionette record --port URL --tracker NAME FILE --out take.mtake [--scene S] [--preview]`."""
-    p = subparsers.add_parser("record", help="record the tracker's stream from a serial port to a .mtake take")
     p.add_argument("file", type=Path, metavar="FILE", help="the scene file the take is for (stored in the header)")
     p.add_argument("--port", required=True, metavar="URL",
                    help="a device (/dev/ttyUSB0) or any pyserial URL (socket://host:port, rfc2217://...)")
@@ -37,23 +38,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                    "first figure of the tracker's class)")
     p.add_argument("--preview", action="store_true",
                    help="with --scene: show the performed figure in a window while the scene's others play")
-    return p
 
 
-def run_record(args: argparse.Namespace) -> int:
+def run(args: argparse.Namespace) -> int:
     """Exit 0 when the take was recorded; 1 when it could not start (port, output, or with --scene
     the scene, tracker, figure or rig) or no valid frame ever came (wrong port, baud or protocol
     version); 2 for wrong usage, or --preview with no display."""
     if (args.preview or args.figure is not None) and args.scene is None:
         print("marionette record: error: --preview and --figure need --scene NAME", file=sys.stderr)
-        return USAGE
+        return Exit.USAGE
     if not args.file.is_file():
         print(f"marionette record: error: the scene file `{args.file}` does not exist", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     if args.out.suffix != ".mtake" or not args.out.parent.is_dir():
         print(f"marionette record: error: cannot write `{args.out}`: name a .mtake file in an existing folder",
               file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     header: dict[str, Any] = {"scene_file": str(args.file)}
     live = _live(args) if args.scene is not None else (None, None, None)
     if isinstance(live, int):
@@ -83,7 +83,7 @@ def run_record(args: argparse.Namespace) -> int:
         summary = recording() if window is None else _previewed(window, figure, take, recording, stop)
     except RecordError as exc:
         print(f"marionette record: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     finally:
         gc.unfreeze()
         for sig, handler in previous.items():
@@ -102,8 +102,8 @@ def run_record(args: argparse.Namespace) -> int:
     if s.frames == 0 and s.bytes > 0:
         print("marionette record: error: no valid frame arrived (see the events above: baud rate or protocol "
               "version?)", file=sys.stderr)
-        return INPUT_ERROR
-    return OK
+        return Exit.INPUT_ERROR
+    return Exit.OK
 
 
 def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
@@ -119,13 +119,13 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
     program = compile_path(args.file, diags, scene=args.scene, recordings=RECORDINGS)
     diags.print()
     if program is None:
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     scene = program.scene(args.scene)
     try:
         tracker, own = named_tracker(program, args.tracker)
     except PipelineError as exc:
         print(f"{args.file}: error: {exc} (for --scene)", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     ours = [f for f in scene.figures if tracker.class_name in f.body.lineage]
     figure = next((f for f in ours if f.name == args.figure), None) if args.figure else next(iter(ours), None)
     if figure is None:
@@ -133,17 +133,17 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
         names = ", ".join(f.name for f in ours) or "none"
         print(f"{args.file}: error: scene `{scene.name}` has no {which} of class {tracker.class_name} (tracker "
               f"`{tracker.name}`'s); figures of that class: {names}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     try:
         solver = LiveSolver(tracker.bound_to(own, figure.body), figure.body, read_rig(tracker))
     except PipelineError as exc:
         print(f"{args.file}: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     return LiveTake(solver), figure, scene
 
 
 def _window(figure: Any, scene: Any) -> Any:
-    """The preview window on the scene's other figures, or USAGE when no window can open here."""
+    """The preview window on the scene's other figures, or Exit.USAGE when no window can open here."""
     from dataclasses import replace
 
     from marionette_lang.preview.window import NO_DISPLAY_HINT, PreviewWindow, display_problem
@@ -157,7 +157,7 @@ def _window(figure: Any, scene: Any) -> Any:
         if window is not None:
             window.close()
         print(f"marionette record: error: {problem}; record without --preview ({NO_DISPLAY_HINT})", file=sys.stderr)
-        return USAGE
+        return Exit.USAGE
     return window
 
 

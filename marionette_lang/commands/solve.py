@@ -10,23 +10,22 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
-OK, INPUT_ERROR = 0, 1
+from marionette_lang.core.exits import Exit
 
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    p = subparsers.add_parser("solve", help="a recorded .mtake through the tracker's pipeline to an angles take")
-    p.add_argument("take", type=Path, metavar="TAKE.mtake")
-    p.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
-    p.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
-    p.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
-    p.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
-    p.set_defaults(memory_budget=None, max_points=None)
-    return p
+NAME = "solve"
+HELP = "a recorded .mtake through the tracker's pipeline to an angles take"
 
 
-def run_solve(args: argparse.Namespace) -> int:
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("take", type=Path, metavar="TAKE.mtake")
+    parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
+    parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
+    parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
+
+
+def run(args: argparse.Namespace) -> int:
     from marionette_lang.compiler import compile_path
     from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.core.take import Take, save_take
@@ -35,22 +34,22 @@ def run_solve(args: argparse.Namespace) -> int:
 
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     diags = Diagnostics()
     program = compile_path(args.file, diags, recordings=RECORDINGS)
     diags.print()
     if program is None:
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     try:
         tracker, body = named_tracker(program, args.tracker)
     except PipelineError as exc:
         print(f"{args.file}: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     try:
         out = process_take(args.take, tracker, body)
     except PipelineError as exc:
         print(f"{args.take}: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     for text in out.warnings:
         print(f"{args.take}: warning: {text}", file=sys.stderr)
     save_take(args.output, Take("angles", out.rate, body.names, body.class_name, out.angles, out.root_at,
@@ -58,4 +57,4 @@ def run_solve(args: argparse.Namespace) -> int:
                                 meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
           f"{out.seen:.0%} of group samples seen", file=sys.stderr)
-    return OK
+    return Exit.OK

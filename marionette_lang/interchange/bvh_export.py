@@ -10,12 +10,13 @@ again (SPEC section 9) reproduces every joint position.
 
 from __future__ import annotations
 
-import argparse
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.core.outputs import write_text_atomic
@@ -84,19 +85,20 @@ def pick_figure(scene: Scene, name: str | None, diags: Diagnostics) -> Figure | 
     return scene.figures[names.index(name)]
 
 
-def run(args: argparse.Namespace) -> int:
-    from marionette_lang.cli import load_scene
-
+def export_bvh(src: Path, load: Callable[[Diagnostics], Scene | None], output: Path | None = None, *,
+               figure: str | None = None, length_unit: str = "cm", up: str = "y", scale: float = 1.0) -> int:
+    """`marionette export bvh`: one figure of the scene `load` compiles from `src` as OUT.bvh; 0
+    written, 1 bad input (diagnostics printed). The output is checked first, and `load` (which
+    puts its diagnostics in the bag it is given) runs only when it is good."""
     diags = Diagnostics()
-    src: Path = args.file
-    out = output_path(args.output, src, ".bvh", diags)
-    scene = load_scene(args, diags) if out is not None else None
-    figure = pick_figure(scene, args.figure, diags) if scene is not None else None
+    out = output_path(output, src, ".bvh", diags)
+    scene = load(diags) if out is not None else None
+    picked = pick_figure(scene, figure, diags) if scene is not None else None
     diags.print()
-    if out is None or scene is None or figure is None:
-        return 1
-    write_text_atomic(out, bvh_text(scene, figure, UNITS[args.length_unit] * args.scale, args.up))
+    if out is None or scene is None or picked is None:
+        return Exit.INPUT_ERROR
+    write_text_atomic(out, bvh_text(scene, picked, UNITS[length_unit] * scale, up))
     frames = scene.frame_count
-    print(f"wrote {out} (figure {figure.name} of scene {scene.name}: {len(figure.body.segments)} joints, "
+    print(f"wrote {out} (figure {picked.name} of scene {scene.name}: {len(picked.body.segments)} joints, "
           f"{frames} frame{'s' * (frames != 1)} at {scene.fps:g} fps)")
-    return 0
+    return Exit.OK

@@ -9,7 +9,6 @@ exactly. The shared conventions (units, up axis, names, outputs) live here and a
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
+from marionette_lang.core.exits import Exit
 from marionette_lang.core.outputs import writable_folder, write_text_atomic
 from marionette_lang.core.take import Take, save_take
 from marionette_lang.interchange.bvh import Bvh, BvhError, parse_bvh
@@ -297,11 +297,12 @@ def _rest(seg: Seg) -> str:
     return " rest " + " ".join(parts) if parts else ""
 
 
-def run(args: argparse.Namespace) -> int:
-    """The command: 0 written, 1 bad input (diagnostics printed, nothing written)."""
+def import_bvh(src: Path, output: Path | None = None, *, length_unit: str = "cm", up: str = "y",
+               scale: float = 1.0) -> int:
+    """`marionette import bvh`: write OUT.mar and its take; 0 written, 1 bad input (diagnostics
+    printed, nothing written). `length_unit` is a key of UNITS, `up` of UP."""
     diags = Diagnostics()
-    src: Path = args.file
-    out = output_path(args.output, src, ".mar", diags)
+    out = output_path(output, src, ".mar", diags)
     if out is not None and '"' in out.stem:
         diags.error("E060", f"cannot write `{out}`: the take's name would hold a double quote", None,
                     "pick an output name without `\"`")
@@ -309,20 +310,20 @@ def run(args: argparse.Namespace) -> int:
     data = read_input(src, diags) if out is not None else None
     if out is None or data is None:
         diags.print()
-        return 1
+        return Exit.INPUT_ERROR
     name = identifier(out.stem, "figure")
     try:
-        imp = convert(parse_bvh(data, str(src)), name, UNITS[args.length_unit] * args.scale, args.up)
+        imp = convert(parse_bvh(data, str(src)), name, UNITS[length_unit] * scale, up)
     except BvhError as exc:
         report(diags, exc, data)
         diags.print()
-        return 1
+        return Exit.INPUT_ERROR
     take_path = out.with_name(f"{out.stem}.npz")
-    text = mar_text(imp, take_path.name, src.name, args.up)
+    text = mar_text(imp, take_path.name, src.name, up)
     save_take(take_path, imp.take)
     write_text_atomic(out, text)
     frames = imp.take.frame_count
     print(f"wrote {out} and {take_path.name} (class {name}: {len(imp.segments)} segments from "
           f"{sum(1 for s in imp.segments if s.joint)} BVH joints, {frames} frame{'s' * (frames != 1)} at "
           f"{fps_text(imp.take.fps)} fps)")
-    return 0
+    return Exit.OK

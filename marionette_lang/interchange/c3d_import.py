@@ -11,13 +11,13 @@ recorded (`--up y` turns a +Y-up lab to +Z up).
 
 from __future__ import annotations
 
-import argparse
 import warnings
 from pathlib import Path
 
 import numpy as np
 
 from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.exits import Exit
 from marionette_lang.core.take import MAX_FRAMES, Take, save_take
 from marionette_lang.interchange.bvh_import import UP, output_path, unique
 
@@ -100,28 +100,29 @@ def read_c3d(path: Path) -> tuple[Take, int]:
     return take, int(missing.sum())
 
 
-def run(args: argparse.Namespace) -> int:
+def import_c3d(src: Path, output: Path | None = None, *, up: str = "z") -> int:
+    """`marionette import c3d`: write the markers as a points take; 0 written, 1 bad input
+    (diagnostics printed, nothing written). `up` is the lab's up axis, "z" (kept as recorded) or "y"."""
     diags = Diagnostics()
-    src: Path = args.file
-    out = output_path(args.output, src, ".npz", diags)
+    out = output_path(output, src, ".npz", diags)
     if out is not None and not src.is_file():
         diags.error("E100", f"cannot read `{src}`: " + ("it is a folder" if src.is_dir() else "no such file"), None,
                     "check the path")
         out = None
     if out is None:
         diags.print()
-        return 1
+        return Exit.INPUT_ERROR
     try:
         take, missing = read_c3d(src)
     except C3dError as exc:
         diags.error(exc.code, exc.message, Span(str(src), 1, 1, 1, 2), exc.hint)
         diags.print()
-        return 1
+        return Exit.INPUT_ERROR
     except OSError as exc:
         diags.error("E100", f"cannot read `{src}`: {exc.strerror or exc}", None, "check the path")
         diags.print()
-        return 1
-    if args.up == "y":
+        return Exit.INPUT_ERROR
+    if up == "y":
         assert take.points is not None
         take = Take("points", take.fps, take.names, "", points=take.points @ UP["y"].T, source=take.source,
                     meta={**take.meta, "c3d_up": "y"})
@@ -129,4 +130,4 @@ def run(args: argparse.Namespace) -> int:
     frames, count = take.frame_count, len(take.names)
     print(f"wrote {out} ({count} point{'s' * (count != 1)}, {frames} frame{'s' * (frames != 1)} at {take.fps:g} fps; "
           f"{missing:,} of {frames * count:,} samples missing)")
-    return 0
+    return Exit.OK

@@ -1,4 +1,5 @@
-"""`marionette render FILE -o 'out/frame.####.png'`: offscreen frames through OpenImageIO.
+"""Offscreen frames through OpenImageIO, for `marionette render FILE -o 'out/frame.####.png'`
+(the command is commands/render.py; this module takes the compiled scene and plain options).
 
 Everything the command line asks for is checked first (output path, size, frames, camera,
 sheet) together with the compile, and all problems are reported in one run; only then is a
@@ -9,7 +10,6 @@ See docs/render.md.
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
 import sys
@@ -21,12 +21,12 @@ import numpy as np
 
 from marionette_lang import __version__
 from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Scene
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.core.outputs import writable_folder
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
-OK, INPUT_ERROR = 0, 1
 MAX_SIZE = 8192  # --size: each side at most this many pixels
 MAX_SHEET_SIDE = 16384  # a contact sheet's width and height at most this
 SHEET_GAP = 4  # pixels of background between contact sheet tiles
@@ -34,6 +34,19 @@ LABEL_COLOUR = (0.9, 0.9, 0.9)
 _HASHES = re.compile(r"#+")
 _SIZE = re.compile(r"\s*(\d+)\s*[xX]\s*(\d+)\s*")
 _FRAMES = re.compile(r"\s*(-?\d+)\s*(?:\.\.\s*(-?\d+)\s*)?")
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """What `render` is asked for besides the scene, as typed (checked by `plan`)."""
+
+    output: str  # an image path; a run of `#` is the zero-padded frame number
+    size: str = "640x480"  # WxH
+    frames: str | None = None  # A..B, default the scene's frames
+    style: str | None = None  # stick or cloud, default each figure's own
+    camera: str | None = None  # default the scene's first camera
+    traces: bool = False
+    sheet: int | None = None  # one contact sheet of N frames
 
 
 @dataclass(frozen=True)
@@ -154,26 +167,25 @@ def sheet_frames(first: int, last: int, count: int) -> tuple[int, ...]:
     return tuple(math.floor(first + k * (last - first) / (count - 1) + 0.5) for k in range(count))
 
 
-def plan(args: argparse.Namespace, diags: Diagnostics) -> Plan | None:
-    """Check everything the command line asks for; None (with errors in `diags`) if anything is wrong."""
-    from marionette_lang.cli import load_scene
+def plan(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> Plan | None:
+    """Check everything the command line asks for; None (with errors in `diags`) if anything is wrong.
 
-    # The compile gets the bag first (it judges its own success by the bag's errors); the
-    # command line's problems follow, so one run reports them all.
-    scene = load_scene(args, diags)
-    size = parse_size(args.size, diags)
-    sheet: int | None = args.sheet
+    `scene` is the compile's (None when it failed), and `diags` holds its diagnostics already: the
+    compile judges its own success by the bag's errors, so it gets the bag first; the options'
+    problems follow, so one run reports them all."""
+    size = parse_size(options.size, diags)
+    sheet = options.sheet
     if sheet is not None and sheet <= 0:
         diags.error("E066", f"--sheet {sheet}: a contact sheet needs at least one frame", None,
                     "for example --sheet 12")
-    output = parse_output(args.output, diags, sheet is not None)
+    output = parse_output(options.output, diags, sheet is not None)
     if scene is None:
         return None
-    span = parse_frames(args.frames, scene, diags)
-    if args.camera is not None and args.camera not in {c.name for c in scene.cameras}:
+    span = parse_frames(options.frames, scene, diags)
+    if options.camera is not None and options.camera not in {c.name for c in scene.cameras}:
         names = [c.name for c in scene.cameras]
-        diags.error("E067", f"scene {scene.name} has no camera `{args.camera}`", None,
-                    did_you_mean(args.camera, names) or (f"cameras: {', '.join(names)}" if names else
+        diags.error("E067", f"scene {scene.name} has no camera `{options.camera}`", None,
+                    did_you_mean(options.camera, names) or (f"cameras: {', '.join(names)}" if names else
                                                          "add a `camera NAME { ... }` to the scene, or leave out "
                                                          "--camera for the automatic view"))
     if span is None or size is None or output is None or diags.has_errors:
@@ -189,11 +201,12 @@ def plan(args: argparse.Namespace, diags: Diagnostics) -> Plan | None:
     else:
         frames = tuple(range(first, last + 1))
         if output.width == 0 and count > 1:
-            diags.error("E063", f"`{args.output}` has no `#` for the frame number, and {count} frames are rendered",
+            diags.error("E063", f"`{options.output}` has no `#` for the frame number, and {count} frames are rendered",
                         None, f"write for example `{_suggest(output.path)}`, or render one frame with "
                         f"--frames {first}..{first}")
             return None
-    result = Plan(scene, first, last, frames, size[0], size[1], args.style, args.camera, args.traces, sheet, output)
+    result = Plan(scene, first, last, frames, size[0], size[1], options.style, options.camera, options.traces, sheet,
+                  output)
     if sheet is not None:
         sw, sh = result.sheet_size
         if sw > MAX_SHEET_SIDE or sh > MAX_SHEET_SIDE:
@@ -272,7 +285,7 @@ def execute(p: Plan) -> int:
         if written:
             print(f"note: {len(written)} frame{'s' * (len(written) != 1)} written before the failure stay",
                   file=sys.stderr)
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     finally:
         plotter.close()
     seconds = time.perf_counter() - start
@@ -288,13 +301,14 @@ def execute(p: Plan) -> int:
         what = (f"wrote {len(written)} frames {written[0]} .. {written[-1]} (scene {p.scene.name}: "
                 f"frames {p.first}..{p.last}, {size}, {len(p.frames) / seconds:.1f} frames/s)")
     print(what, file=sys.stderr)
-    return OK
+    return Exit.OK
 
 
-def run(args: argparse.Namespace) -> int:
-    diags = Diagnostics()
-    checked = plan(args, diags)
+def render(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> int:
+    """Check the options against the scene, print `diags` (the compile's, then the options'), and
+    render: 0, or 1 when anything is wrong or an image cannot be written."""
+    checked = plan(scene, options, diags)
     diags.print()
     if checked is None:
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     return execute(checked)

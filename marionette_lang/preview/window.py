@@ -1,4 +1,5 @@
-"""`marionette preview FILE [--watch]`: an interactive PyVista window with a timeline.
+"""An interactive PyVista window with a timeline, for `marionette preview FILE [--watch]` (the
+command is commands/preview.py; this module is given the file and a function that compiles it).
 
 `PreviewWindow` owns a `pv.Plotter` and a `SceneView` (view.py), and adds the controls: a
 timeline slider, play/pause (space, or the button at the lower left) at the scene's fps, joint
@@ -13,12 +14,11 @@ thread applies it from its timer (VTK is not thread-safe). A good compile rebuil
 keeps the camera and the frame; a failed one keeps the old figures and shows the diagnostics in
 the window until the file compiles again.
 
-With no display `run` exits 2 with a message pointing at `marionette render` (docs/preview.md).
+With no display `preview` exits 2 with a message pointing at `marionette render` (docs/preview.md).
 """
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import queue
@@ -32,11 +32,11 @@ from pathlib import Path
 import pyvista as pv
 
 from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Scene
 from marionette_lang.preview.view import FigureView, SceneView
 from marionette_lang.preview.watch import Watcher, sources_of
 
-OK, INPUT_ERROR, USAGE = 0, 1, 2
 WINDOW_SIZE = (1024, 768)
 STATUS_COLOUR = (0.9, 0.9, 0.9)
 ERROR_COLOUR = (1.0, 0.45, 0.35)
@@ -45,6 +45,7 @@ OFFSCREEN_WINDOWS = {"vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow"}  # what VT
 NO_DISPLAY_HINT = "for frames without a display use `marionette render FILE -o 'out/frame.####.png'`"
 
 Recompile = Callable[[], tuple[Scene | None, Diagnostics]]
+Load = Callable[[Diagnostics], Scene | None]  # compile the file into the bag given; the scene, or None on errors
 
 
 @dataclass
@@ -390,45 +391,43 @@ def display_problem() -> str | None:
     return None
 
 
-def open_preview(args: argparse.Namespace, *, off_screen: bool = False, echo: bool = True,
+def open_preview(file: Path, load: Load, *, watch: bool = False, off_screen: bool = False, echo: bool = True,
                  **options: object) -> tuple[PreviewWindow | None, Diagnostics]:
-    """Compile `args.file`, pick its scene and open a window on it (`args.watch` follows its files).
+    """Compile `file` with `load` and open a window on its scene (`watch` follows its files,
+    compiling each time with `load`).
 
     Returns (None, diagnostics) when the first compile fails: with nothing to show yet, preview
     exits 1 even under --watch.
     """
-    from marionette_lang.cli import load_scene
 
     def recompile() -> tuple[Scene | None, Diagnostics]:
         diags = Diagnostics()
-        return load_scene(args, diags), diags
+        return load(diags), diags
 
     scene, diags = recompile()
     if scene is None:
         return None, diags
-    window = PreviewWindow(scene, recompile=recompile, root=args.file,
-                           files=sources_of(args.file, diags.sources),
-                           watch=bool(getattr(args, "watch", False)), off_screen=off_screen, echo=echo,
-                           **options)  # type: ignore[arg-type]
+    window = PreviewWindow(scene, recompile=recompile, root=file, files=sources_of(file, diags.sources),
+                           watch=watch, off_screen=off_screen, echo=echo, **options)  # type: ignore[arg-type]
     return window, diags
 
 
-def run(args: argparse.Namespace) -> int:
-    """The `preview` command. 0 when the window is closed, 1 for input errors, 2 with no display."""
+def preview(file: Path, load: Load, *, watch: bool = False) -> int:
+    """The window until it is closed: 0, or 1 for input errors, 2 with no display."""
     problem = display_problem()
     if problem is not None:
         print(f"marionette: error: {problem}; {NO_DISPLAY_HINT}", file=sys.stderr)
-        return USAGE
-    window, diags = open_preview(args)
+        return Exit.USAGE
+    window, diags = open_preview(file, load, watch=watch)
     diags.print()
     if window is None:
-        return INPUT_ERROR
+        return Exit.INPUT_ERROR
     try:
         problem = window.onscreen_problem()
         if problem is not None:
             print(f"marionette: error: {problem}; {NO_DISPLAY_HINT}", file=sys.stderr)
-            return USAGE
+            return Exit.USAGE
         window.show()
     finally:
         window.close()
-    return OK
+    return Exit.OK

@@ -1,4 +1,5 @@
-"""`marionette new NAME [--in PARENT]`: a project scaffold in PARENT/NAME (issue 6, docs/new.md).
+"""A project scaffold in PARENT/NAME, for `marionette new NAME [--in PARENT]` (issue 6, docs/new.md;
+the command is commands/new.py).
 
 The files come from `templates/` (package data), with `{{name}}` replaced. They are written into
 a hidden temporary folder beside the target, which is then renamed into place: a failed run
@@ -7,17 +8,14 @@ leaves nothing behind, and a concurrent writer never sees half a project.
 
 from __future__ import annotations
 
-import argparse
 import os
 import re
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 from marionette_lang.core.outputs import write_text_atomic
 
-OK, INPUT_ERROR = 0, 1
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 # template -> path in the project (dot files are stored without their dot: package data globs skip them).
 # `out/.gitkeep` (empty) keeps the output folder in git, whose .gitignore ignores only what is in it.
@@ -33,12 +31,13 @@ class ScaffoldError(Exception):
 
 
 def project_name(text: str) -> str:
-    """NAME: lowercase ASCII letters and digits, single `-` or `_` between them, starting with a letter."""
+    """NAME: lowercase ASCII letters and digits, single `-` or `_` between them, starting with a letter;
+    ScaffoldError otherwise."""
     if len(text) <= MAX_NAME and NAME.fullmatch(text):
         return text
     suggestion = re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
     hint = f" (e.g. `{suggestion}`)" if NAME.fullmatch(suggestion) and len(suggestion) <= MAX_NAME else ""
-    raise argparse.ArgumentTypeError(
+    raise ScaffoldError(
         f"`{text}` is not a project name: use lowercase letters and digits, with single `-` or `_` between them, "
         f"starting with a letter, at most {MAX_NAME} characters{hint}")
 
@@ -83,22 +82,3 @@ def create(target: Path, name: str) -> list[str]:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return list(files)
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("new", help="create a project scaffold in ./NAME (docs/new.md)")
-    p.add_argument("name", type=project_name, metavar="NAME", help="the project's folder and name, e.g. my-show")
-    p.add_argument("--in", dest="parent", type=Path, default=Path("."), metavar="PARENT",
-                   help="create PARENT/NAME instead of ./NAME (PARENT must exist)")
-
-
-def run(args: argparse.Namespace) -> int:
-    target: Path = args.parent / args.name
-    try:
-        files = create(target, args.name)
-    except ScaffoldError as exc:
-        print(f"marionette: error: {exc}", file=sys.stderr)
-        return INPUT_ERROR
-    print(f"created {target}: {', '.join(files)}")
-    print(f"semantic diffs in git: run `{DRIVER}` once in the repository (README.md)")
-    return OK

@@ -8,24 +8,20 @@ hidden by the cone and by the body, and encoded in one vectorised pass (docs/sim
 
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from marionette_lang.core.ir import Figure, Scene
+from marionette_lang.core.ir import Figure, Program, Scene
 from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.skeleton import skeleton
 from marionette_lang.tracking.optics.camera import MISSING, Rig, default_rig, quantize
 from marionette_lang.tracking.simulator.leds import Garment, garment, led_positions, visible, worn
-from marionette_lang.tracking.wire.protocol import BAUD, MAX_SAMPLES, SYNC, VERSION, Frame, crc16, encode_frame
-
-if TYPE_CHECKING:
-    from marionette_lang.core.ir import Program
+from marionette_lang.tracking.wire.protocol import MAX_SAMPLES, SYNC, VERSION, Frame, crc16, encode_frame
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,43 +176,6 @@ def pick_figure(scene: Scene, figure: Figure | str | None) -> Figure:
                      f"(figures: {names})")
 
 
-def _rate(text: str) -> float:
-    value = float(text.lower().removesuffix("hz"))
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"rate {text} must be positive")
-    return value
-
-
-def _percent(text: str) -> float:
-    value = float(text[:-1]) / 100 if text.endswith("%") else float(text)
-    if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"dropout {text} must be 0..100%")
-    return value
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """`marionette simulate` (wired into the single entry point by cli.py)."""
-    p = subparsers.add_parser("simulate", help="film a figure with the virtual rig and send the tracker protocol")
-    p.add_argument("file", type=Path, metavar="FILE", nargs="?")
-    p.add_argument("--scene", metavar="NAME")
-    p.add_argument("--figure", metavar="NAME")
-    p.add_argument("--tracker", metavar="NAME", help="wear this tracker's garment: its LED groups and ids "
-                   "(default: the built-in garment, docs/simulate.md)")
-    p.add_argument("--port", required=True, metavar="URL", help="pyserial URL: a device path, socket://, loop://")
-    p.add_argument("--rate", type=_rate, default=120.0, metavar="HZ", help="frames a second (default 120Hz)")
-    p.add_argument("--noise", type=float, default=0.5, metavar="UNITS", help="sensor noise sigma (default 0.5)")
-    p.add_argument("--occlusion", action="store_true", help="hide LEDs behind the body")
-    p.add_argument("--dropout", type=_percent, default=0.0, metavar="P", help="random sample loss, e.g. 1%%")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--truth", type=Path, metavar="OUT.npz", help="write what was filmed (docs/simulate.md)")
-    p.add_argument("--grid", action="store_true", help="send the calibration grid instead of a figure")
-    p.add_argument("--cycles", type=int, default=10, help="grid passes to send (default 10)")
-    p.add_argument("--fast", action="store_true", help="write everything at once, without real-time pacing")
-    p.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
-    p.set_defaults(memory_budget=None, max_points=None)  # what load_scene reads
-    return p
-
-
 def tracker_garment(program: Program, scene: Scene, figure: str | None, name: str) -> Garment:
     """The garment tracker `name` declares, on the figure to be filmed (its class, or one it extends)."""
     from marionette_lang.tracking.solving.pipeline import named_tracker
@@ -227,41 +186,3 @@ def tracker_garment(program: Program, scene: Scene, figure: str | None, name: st
         raise ValueError(f"tracker `{name}` is for class {tracker.class_name}; figure `{fig.name}` is a "
                          f"{fig.body.class_name}")
     return worn(tracker.bound_to(own, fig.body), fig.body)
-
-
-def run_simulate(args: argparse.Namespace) -> int:
-    """Build the stream, write the truth, then send it; 0 on success, 1 on input errors, 2 on port errors."""
-    import serial
-
-    if args.grid:
-        data, truth = grid_frames(args.rate, args.noise, args.dropout, args.seed, args.cycles)
-    else:
-        from marionette_lang.cli import load_program
-        from marionette_lang.core.diagnostics import Diagnostics
-
-        if args.file is None:
-            print("error: simulate needs FILE (or --grid)")
-            return 1
-        diags = Diagnostics()
-        loaded = load_program(args, diags)
-        diags.print()
-        if loaded is None:
-            return 1
-        program, scene = loaded
-        try:
-            wear = None if args.tracker is None else tracker_garment(program, scene, args.figure, args.tracker)
-            data, truth = simulate_frames(scene, args.figure, args.rate, args.noise, args.occlusion, args.dropout,
-                                          args.seed, wear=wear)
-        except ValueError as exc:
-            print(f"error: {exc}")
-            return 1
-    if args.truth is not None:
-        truth.save(args.truth)
-    try:
-        port = serial.serial_for_url(args.port, baudrate=BAUD)
-    except (serial.SerialException, ValueError) as exc:
-        print(f"error: cannot open {args.port}: {exc}")
-        return 2
-    with port:
-        write_paced(port, data, args.rate, pace=not args.fast)
-    return 0

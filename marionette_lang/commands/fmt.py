@@ -2,38 +2,38 @@
 
 Plain `fmt` rewrites each file that changes, atomically; `--check` (for CI) and `--diff` write
 nothing. A file that does not read or parse is reported as `check` reports it and left as it is.
-
-Its arguments are declared in marionette_lang/cli.py (`_fmt_parser`): `marionette` builds every
-command's parser on each run, and importing this module imports the formatter package, which
-`marionette check` should not pay for.
+The formatter (format/) is imported by `run`: `marionette check` does not pay for it.
 """
 
 from __future__ import annotations
 
 import argparse
-import difflib
 import os
 import sys
 from pathlib import Path
 
-from marionette_lang.compiler.source import _read, display
-from marionette_lang.core.diagnostics import Diagnostics
-from marionette_lang.core.outputs import write_text_atomic
-from marionette_lang.format import FormatError, format_source
+from marionette_lang.core.exits import Exit
 
-OK, INPUT_ERROR = 0, 1
+NAME = "fmt"
+HELP = "canonical formatting, comments kept"
 
 
-def sources(paths: list[Path]) -> list[Path]:
-    """The files named, with a folder standing for every `.mar` file under it (sorted)."""
-    out: list[Path] = []
-    for path in paths:
-        out += sorted(p for p in path.rglob("*.mar") if p.is_file()) if path.is_dir() else [path]
-    return out
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="a .mar file, or a folder of them")
+    parser.add_argument("--check", action="store_true",
+                        help="write nothing; name each file that would change and exit 1 if any would")
+    parser.add_argument("--diff", action="store_true", help="write nothing; print a unified diff of the changes")
 
 
 def run(args: argparse.Namespace) -> int:
-    status = OK
+    import difflib
+
+    from marionette_lang.compiler.source import _read, display
+    from marionette_lang.core.diagnostics import Diagnostics
+    from marionette_lang.format import FormatError, format_source
+    from marionette_lang.format.files import rewrite, sources
+
+    status = Exit.OK
     for path in sources(args.files):
         shown = display(path.resolve())
         diags = Diagnostics()
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
             formatted = format_source(text, shown)
         except FormatError as exc:
             exc.diagnostics.print()
-            status = INPUT_ERROR
+            status = Exit.INPUT_ERROR
             continue
         raw = path.read_bytes()
         if formatted.encode("utf-8") == raw:
@@ -57,16 +57,8 @@ def run(args: argparse.Namespace) -> int:
         if args.check:
             if not args.diff:  # the diff names the file already, and stays a patch
                 print(shown)
-            status = INPUT_ERROR
+            status = Exit.INPUT_ERROR
         elif not args.diff:
-            _rewrite(path, formatted)
+            rewrite(path, formatted)
             print(f"formatted {shown}", file=sys.stderr)
     return status
-
-
-def _rewrite(path: Path, text: str) -> None:
-    """Replace the file's text atomically, keeping its mode (and a symlink, by writing its target)."""
-    target = path.resolve()
-    mode = target.stat().st_mode
-    write_text_atomic(target, text)
-    os.chmod(target, mode & 0o7777)

@@ -1,13 +1,13 @@
-"""`marionette diff OLD NEW` and git's external-diff calling convention (`--git`).
+"""`marionette diff OLD NEW` and git's external-diff calling convention (`--git`), on the engine in
+diff/ (docs/diff.md).
 
 Exit status, as diff(1) has it: 0 the versions mean the same, 1 they differ, 2 trouble (a
 side that cannot be read or compiled, wrong usage). Under `--git` it is 0 whatever the
 result, because git stops at an external diff that exits non-zero; a version that does not
 compile there gets a one-line note and a plain text diff instead, so `git diff` goes on.
 
-`marionette` builds every command's parser on each run, so this module imports nothing heavy at
-its top: the diff engine (comparison, snapshots, git, the runtime for `--motion`) is imported by
-`run`, and `marionette check` does not pay for it.
+The engine (comparison, snapshots, git, the runtime for `--motion`) is imported by `run`, so
+`marionette check` does not pay for it.
 """
 
 from __future__ import annotations
@@ -17,29 +17,32 @@ import sys
 from contextlib import ExitStack
 from typing import TYPE_CHECKING
 
+from marionette_lang.commands.options import allow_outside_root
 from marionette_lang.core.diagnostics import Diagnostics
 
 if TYPE_CHECKING:
     from marionette_lang.diff.snapshot import Snapshot
     from marionette_lang.diff.sources import Side
 
+NAME = "diff"
+HELP = "a semantic diff of two versions (files or REV:path from git)"
+# diff(1)'s statuses, not Exit's: 1 "they differ" is no input error, 2 "trouble" is any failure.
 SAME, DIFFERENT, TROUBLE = 0, 1, 2
 GIT_ARGS = (7, 9)  # path old-file old-hex old-mode new-file new-hex new-mode [new-path similarity]
 USAGE = ("marionette diff [--motion] [--clamp] [--allow-outside-root] OLD NEW\n"
          "       marionette diff --git [--allow-outside-root] PATH OLD-FILE OLD-HEX OLD-MODE NEW-FILE NEW-HEX NEW-MODE")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("diff", usage=USAGE, help="a semantic diff of two versions (files or REV:path from git)",
-                       description="Each side is a file or REV:path (read with `git show`). Exit status: 0 same, "
-                                   "1 different, 2 trouble. See docs/diff.md.")
-    p.add_argument("sides", nargs="+", metavar="SIDE", help="OLD and NEW: a file or REV:path")
-    p.add_argument("--motion", action="store_true",
-                   help="also report each joint's largest world-space deviation per scene and figure")
-    p.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
-    p.add_argument("--git", action="store_true", help="be git's external diff driver (docs/diff.md)")
-    p.add_argument("--allow-outside-root", action="store_true",
-                   help="let `use` reach files outside the project root (docs/modules.md)")
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.usage = USAGE
+    parser.description = ("Each side is a file or REV:path (read with `git show`). Exit status: 0 same, "
+                          "1 different, 2 trouble. See docs/diff.md.")
+    parser.add_argument("sides", nargs="+", metavar="SIDE", help="OLD and NEW: a file or REV:path")
+    parser.add_argument("--motion", action="store_true",
+                        help="also report each joint's largest world-space deviation per scene and figure")
+    parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
+    parser.add_argument("--git", action="store_true", help="be git's external diff driver (docs/diff.md)")
+    allow_outside_root(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,13 +76,15 @@ def _usage(message: str) -> int:
     return TROUBLE
 
 
-def _compile(sides: list[Side], clamp: bool, allow_outside_root: bool) -> tuple[Snapshot, Snapshot] | Diagnostics:
+def _compile(sides: list[Side], clamp: bool, outside_root: bool) -> tuple[Snapshot, Snapshot] | Diagnostics:
     """Both snapshots, or every diagnostic of both sides (errors in either side are trouble)."""
     from marionette_lang.diff.snapshot import EMPTY, snapshot
     from marionette_lang.diff.sources import relabel
+    from marionette_lang.tracking import RECORDINGS
 
     diags = Diagnostics()
-    snaps = [EMPTY if side.path is None else snapshot(side.path, diags, clamp, allow_outside_root) for side in sides]
+    snaps = [EMPTY if side.path is None else snapshot(side.path, diags, clamp, outside_root, recordings=RECORDINGS)
+             for side in sides]
     if diags.has_errors or snaps[0] is None or snaps[1] is None:
         return relabel(diags, sides)
     return snaps[0], snaps[1]

@@ -1,0 +1,69 @@
+"""`marionette compile FILE [-o OUT] [--scene NAME] [--clamp] [--bake]`: write USD (.usda, .usdc, .usd).
+
+The output path is checked before any work (E060, E061); on success one line on stderr names the
+file written, its scene, frames and figures (docs/cli.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from marionette_lang.commands.options import compile_limits, load_scene
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
+from marionette_lang.core.outputs import writable_folder
+
+NAME = "compile"
+HELP = "write USD (.usda, .usdc, .usd)"
+
+
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, metavar="FILE")
+    parser.add_argument("-o", "--output", type=Path, metavar="OUT", help="default: <stem>.usda beside FILE")
+    parser.add_argument("--scene", metavar="NAME", help="the scene to compile when the file has several")
+    parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
+    parser.add_argument("--bake", action="store_true",
+                        help="also write per-frame points for consumers without skinning (drops the skel binding)")
+    compile_limits(parser)
+
+
+def output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
+    from marionette_lang.usd.writer import FORMATS
+
+    out: Path = args.output if args.output is not None else args.file.with_suffix(".usda")
+    if out.suffix.lower() not in FORMATS:
+        diags.error("E060", f"cannot write `{out}`: unsupported extension `{out.suffix or '(none)'}`", None,
+                    "write .usda (text), .usdc or .usd (binary crate)")
+        return None
+    if out.is_dir():
+        diags.error("E061", f"cannot write `{out}`: it is a folder", None, "name a .usda, .usdc or .usd file")
+        return None
+    return out if writable_folder(out, str(out), diags) else None
+
+
+def run(args: argparse.Namespace) -> int:
+    diags = Diagnostics()
+    out = output_path(args, diags)
+    if out is None:
+        diags.print()
+        return Exit.INPUT_ERROR
+    scene = load_scene(args, diags)
+    if scene is not None and args.bake:
+        from marionette_lang.usd.geometry import bake_fits
+
+        scene = scene if bake_fits(scene, args.memory_budget, diags) else None
+    diags.print()
+    if scene is None:
+        return Exit.INPUT_ERROR
+    from marionette_lang.usd.writer import write_scene
+
+    try:
+        write_scene(scene, out, bake=args.bake)
+    except OSError as exc:
+        print(f"error[E061]: cannot write `{out}`: {exc.strerror or exc}", file=sys.stderr)
+        return Exit.INPUT_ERROR
+    print(f"wrote {out} (scene {scene.name}: {scene.frame_count} frame{'s' * (scene.frame_count != 1)}, "
+          f"{len(scene.figures)} figure{'s' * (len(scene.figures) != 1)})", file=sys.stderr)
+    return Exit.OK

@@ -1,0 +1,31 @@
+"""`marionette import bvh|c3d FILE`: BVH motion to a class and a take, C3D markers to a take
+(SPEC section 9, docs/interchange.md). The module is `import_`: `import` is a keyword."""
+
+from __future__ import annotations
+
+import argparse
+
+from marionette_lang.commands.options import Parser, bvh_conventions, source_and_output
+
+NAME = "import"
+HELP = "BVH motion to a class and a take; C3D markers to a take"
+
+
+def arguments(parser: argparse.ArgumentParser) -> None:
+    formats = parser.add_subparsers(dest="format", required=True, parser_class=Parser)
+    bvh = formats.add_parser("bvh", help="write OUT.mar (a class and a scene) and its take OUT.npz")
+    c3d = formats.add_parser("c3d", help="write the markers as a points take OUT.npz")
+    source_and_output(bvh, ".mar")
+    source_and_output(c3d, ".npz")
+    bvh_conventions(bvh)
+    c3d.add_argument("--up", choices=("z", "y"), default="z", help="the lab's up axis (default z, kept as recorded)")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.format == "bvh":
+        from marionette_lang.interchange.bvh_import import import_bvh
+
+        return import_bvh(args.file, args.output, length_unit=args.length_unit, up=args.up, scale=args.scale)
+    from marionette_lang.interchange.c3d_import import import_c3d
+
+    return import_c3d(args.file, args.output, up=args.up)

@@ -1,0 +1,97 @@
+"""What several commands share: the parser whose usage errors exit 2, argument types, the
+compile limits (`--memory-budget`, `--max-points`, `--allow-outside-root`) and loading the
+scene they name.
+
+`cli.py` imports this module for its `Parser` on every run, `marionette --help` included, so the
+compiler and tracking are imported by the functions that need them, not here.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
+
+if TYPE_CHECKING:  # the scene's types import numpy, which `marionette --help` and `new` do without
+    from marionette_lang.core.ir import Scene
+
+OUTSIDE_ROOT_HELP = "let `use` reach files outside the project root (docs/modules.md)"
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse exits 2 on usage errors, as SPEC wants
+        self.print_usage(sys.stderr)
+        self.exit(Exit.USAGE, f"marionette: error: {message}\n")
+
+
+def byte_count(text: str) -> int:
+    """`--memory-budget BYTES`: a positive whole number of bytes."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of bytes") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"the memory budget must be positive, not {value}")
+    return value
+
+
+def factor(text: str) -> float:
+    """`--scale K`: a positive finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"`{text}` is not a number") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"the scale must be a positive number, not {text}")
+    return value
+
+
+def allow_outside_root(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--allow-outside-root", action="store_true", help=OUTSIDE_ROOT_HELP)
+
+
+def compile_limits(parser: argparse.ArgumentParser) -> None:
+    """The options of every command that compiles a scene (check, compile, render, preview,
+    export bvh), after its own; the defaults shown are the environment's."""
+    from marionette_lang.compiler import memory_budget_from_env
+    from marionette_lang.compiler.styles import max_points_from_env
+
+    parser.add_argument("--memory-budget", type=byte_count, metavar="BYTES", default=None,
+                        help=f"largest runtime memory a scene may need (default {memory_budget_from_env()})")
+    parser.add_argument("--max-points", type=byte_count, metavar="N", default=None,
+                        help=f"largest cloud a figure may have (default {max_points_from_env()})")
+    allow_outside_root(parser)
+
+
+def source_and_output(parser: argparse.ArgumentParser, suffix: str) -> None:
+    """FILE and `-o OUT<suffix>` of `import bvh`, `import c3d` and `export bvh`."""
+    parser.add_argument("file", type=Path, metavar="FILE")
+    parser.add_argument("-o", "--output", type=Path, metavar=f"OUT{suffix}",
+                        help=f"default: <stem>{suffix} beside FILE")
+
+
+def bvh_conventions(parser: argparse.ArgumentParser) -> None:
+    """How a BVH file's numbers read as metres, for `import bvh` and `export bvh` (docs/interchange.md)."""
+    from marionette_lang.interchange.bvh_import import UNITS
+
+    parser.add_argument("--length-unit", choices=tuple(UNITS), default="cm", help="the BVH's length unit (default cm)")
+    parser.add_argument("--up", choices=("y", "z"), default="y", help="the BVH's up axis (default y)")
+    parser.add_argument("--scale", type=factor, default=1.0, metavar="K",
+                        help="an extra factor: metres = value x unit x K (CMU files: --length-unit m --scale 0.056444)")
+
+
+def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:
+    """Compile `args.file` with the compile limits and pick its scene (`--scene`, or the file's only
+    one); None on errors. What compile, render, preview and export bvh start from; the caller
+    prints `diags`."""
+    from marionette_lang.compiler import load_program
+    from marionette_lang.tracking import RECORDINGS
+
+    loaded = load_program(args.file, diags, scene=args.scene, clamp=args.clamp, memory_budget=args.memory_budget,
+                          max_points=args.max_points, allow_outside_root=args.allow_outside_root,
+                          recordings=RECORDINGS)
+    return None if loaded is None else loaded[1]

@@ -1,0 +1,39 @@
+"""`marionette render FILE -o 'out/frame.####.png'`: offscreen frames through OpenImageIO (docs/render.md).
+
+The work, and the checks of the options against the scene, are preview.render's.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from marionette_lang.commands.options import compile_limits, load_scene
+from marionette_lang.core.diagnostics import Diagnostics
+
+NAME = "render"
+HELP = "offscreen frames through OpenImageIO"
+
+
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, metavar="FILE")
+    parser.add_argument("-o", "--output", required=True, metavar="OUT",
+                        help="an image path; #### is replaced by the zero-padded frame number")
+    parser.add_argument("--scene", metavar="NAME")
+    parser.add_argument("--clamp", action="store_true")
+    parser.add_argument("--frames", metavar="A..B", help="default: the scene's frames")
+    parser.add_argument("--size", metavar="WxH", default="640x480")
+    parser.add_argument("--style", choices=("stick", "cloud"), help="default: each figure's own style")
+    parser.add_argument("--camera", metavar="NAME", help="default: the scene's first camera")
+    parser.add_argument("--traces", action="store_true", help="draw joint trajectories over the frames")
+    parser.add_argument("--sheet", type=int, metavar="N", help="write one contact sheet of N frames")
+    compile_limits(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from marionette_lang.preview.render import RenderOptions, render
+
+    diags = Diagnostics()
+    scene = load_scene(args, diags)
+    return render(scene, RenderOptions(args.output, size=args.size, frames=args.frames, style=args.style,
+                                       camera=args.camera, traces=args.traces, sheet=args.sheet), diags)

@@ -1,0 +1,90 @@
+"""`marionette simulate FILE --port URL`: film a figure with the virtual rig and send the tracker
+protocol to a port; `--grid` sends the calibration grid (docs/simulate.md). The filming is
+tracking.simulator.simulate's; this module compiles the scene, opens the port and paces the frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from marionette_lang.core.exits import Exit
+
+NAME = "simulate"
+HELP = "film a figure with the virtual rig and send the tracker protocol"
+
+
+def _rate(text: str) -> float:
+    value = float(text.lower().removesuffix("hz"))
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"rate {text} must be positive")
+    return value
+
+
+def _percent(text: str) -> float:
+    value = float(text[:-1]) / 100 if text.endswith("%") else float(text)
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"dropout {text} must be 0..100%")
+    return value
+
+
+def arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, metavar="FILE", nargs="?")
+    parser.add_argument("--scene", metavar="NAME")
+    parser.add_argument("--figure", metavar="NAME")
+    parser.add_argument("--tracker", metavar="NAME", help="wear this tracker's garment: its LED groups and ids "
+                        "(default: the built-in garment, docs/simulate.md)")
+    parser.add_argument("--port", required=True, metavar="URL",
+                        help="pyserial URL: a device path, socket://, loop://")
+    parser.add_argument("--rate", type=_rate, default=120.0, metavar="HZ", help="frames a second (default 120Hz)")
+    parser.add_argument("--noise", type=float, default=0.5, metavar="UNITS", help="sensor noise sigma (default 0.5)")
+    parser.add_argument("--occlusion", action="store_true", help="hide LEDs behind the body")
+    parser.add_argument("--dropout", type=_percent, default=0.0, metavar="P", help="random sample loss, e.g. 1%%")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--truth", type=Path, metavar="OUT.npz", help="write what was filmed (docs/simulate.md)")
+    parser.add_argument("--grid", action="store_true", help="send the calibration grid instead of a figure")
+    parser.add_argument("--cycles", type=int, default=10, help="grid passes to send (default 10)")
+    parser.add_argument("--fast", action="store_true", help="write everything at once, without real-time pacing")
+    parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the stream, write the truth, then send it; 0 on success, 1 on input errors, 2 on port errors."""
+    import serial
+
+    from marionette_lang.tracking.simulator.simulate import grid_frames, simulate_frames, tracker_garment, write_paced
+    from marionette_lang.tracking.wire.protocol import BAUD
+
+    if args.grid:
+        data, truth = grid_frames(args.rate, args.noise, args.dropout, args.seed, args.cycles)
+    else:
+        from marionette_lang.compiler import load_program
+        from marionette_lang.core.diagnostics import Diagnostics
+        from marionette_lang.tracking import RECORDINGS
+
+        if args.file is None:
+            print("error: simulate needs FILE (or --grid)")
+            return Exit.INPUT_ERROR
+        diags = Diagnostics()
+        loaded = load_program(args.file, diags, scene=args.scene, clamp=args.clamp, recordings=RECORDINGS)
+        diags.print()
+        if loaded is None:
+            return Exit.INPUT_ERROR
+        program, scene = loaded
+        try:
+            wear = None if args.tracker is None else tracker_garment(program, scene, args.figure, args.tracker)
+            data, truth = simulate_frames(scene, args.figure, args.rate, args.noise, args.occlusion, args.dropout,
+                                          args.seed, wear=wear)
+        except ValueError as exc:
+            print(f"error: {exc}")
+            return Exit.INPUT_ERROR
+    if args.truth is not None:
+        truth.save(args.truth)
+    try:
+        port = serial.serial_for_url(args.port, baudrate=BAUD)
+    except (serial.SerialException, ValueError) as exc:
+        print(f"error: cannot open {args.port}: {exc}")
+        return Exit.USAGE
+    with port:
+        write_paced(port, data, args.rate, pace=not args.fast)
+    return Exit.OK
