@@ -1,15 +1,19 @@
 """The compiler: source files in, checked IR out, every diagnostic collected.
 
 Stages (each its own module): source (loading and `use`), declarations (symbol
-table), bodies, poses, scenes. `compile_path` runs them all and applies the
-memory budget before anything is allocated at runtime.
+table), bodies, poses, scripts, scenes. `compile_file` runs them all, applies the
+memory budget before anything is allocated at runtime, and hands back every stage's
+result as one `Compilation`, so a tool that needs more than the Program (diff, the
+language server) reads it there instead of running the stages again.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lark import Tree
 
@@ -17,6 +21,14 @@ from marionette_lang.compiler.syntax import span
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.ir import Body, Program, RecordingProcessor, Scene
 from marionette_lang.core.names import did_you_mean
+
+if TYPE_CHECKING:  # the stages are imported when a compile runs: importing the package stays light
+    from marionette_lang.compiler.bodies import Bodies
+    from marionette_lang.compiler.declarations import Table
+    from marionette_lang.compiler.poses import Poses
+    from marionette_lang.compiler.scenes import Scenes
+    from marionette_lang.compiler.scripts import Scripts
+    from marionette_lang.compiler.source import Loaded
 
 DEFAULT_MEMORY_BUDGET = 2 * 1024**3
 # A file not UTF-8 or with a syntax error, unreadable, an unknown module, a `use` leaving the project root.
@@ -49,11 +61,26 @@ def scene_bytes(scene: Scene) -> int:
     return scene.frame_count * sum(joint_count(f.body) for f in scene.figures) * BYTES_PER_JOINT_FRAME
 
 
-def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
+@dataclass(frozen=True)
+class Compilation:
+    """Every stage's result of one compile. The stages resolve on demand and cache what they
+    resolved, so asking them again (a pose on its class, a script at the default rate) costs
+    little; what they report then goes to the bag the compile was given."""
+
+    loaded: Loaded  # the files, dependencies before dependants, and their `use` edges
+    table: Table  # the symbol table
+    bodies: Bodies
+    poses: Poses
+    scripts: Scripts
+    scenes: Scenes
+    program: Program | None  # None when there are errors
+
+
+def compile_file(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
                  memory_budget: int | None = None, max_points: int | None = None,
                  allow_outside_root: bool = False,
-                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Program | None:
-    """Compile a file; `scene` restricts scene checks to one scene. None when there are errors.
+                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Compilation:
+    """Compile a file and keep every stage's result; `scene` restricts scene checks to one scene.
 
     `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md).
     `recordings` maps a recording's file suffix (`.mtake`) to what turns it into angles for
@@ -62,8 +89,17 @@ def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
     from marionette_lang.compiler.collector import paused
 
     with paused():
-        return _compile_path(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root,
-                             recordings or {})
+        return _compile(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root,
+                        recordings or {})
+
+
+def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
+                 memory_budget: int | None = None, max_points: int | None = None,
+                 allow_outside_root: bool = False,
+                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Program | None:
+    """`compile_file`'s Program alone: None when there are errors."""
+    return compile_file(path, diags, clamp=clamp, scene=scene, memory_budget=memory_budget, max_points=max_points,
+                        allow_outside_root=allow_outside_root, recordings=recordings).program
 
 
 def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, clamp: bool = False,
@@ -87,11 +123,11 @@ def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, cl
     return program, program.scene(program.root_scenes[0])
 
 
-def _compile_path(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, memory_budget: int | None,
-                  max_points: int | None, allow_outside_root: bool,
-                  recordings: Mapping[str, RecordingProcessor]) -> Program | None:
-    # The stages are imported here, not at the top: the grammar imports compiler.diagnostics,
-    # and importing the stages with the package would make that import circular.
+def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, memory_budget: int | None,
+             max_points: int | None, allow_outside_root: bool,
+             recordings: Mapping[str, RecordingProcessor]) -> Compilation:
+    # The stages are imported here, not at the top, so that importing the package to reach
+    # one module (`source` alone, as fmt does) does not load numpy and the runtime with the stages.
     from marionette_lang.compiler.bodies import Bodies
     from marionette_lang.compiler.declarations import collect
     from marionette_lang.compiler.poses import Poses
@@ -150,6 +186,5 @@ def _compile_path(path: Path, diags: Diagnostics, clamp: bool, scene: str | None
     if lost:
         diags.items[loaded:] = [d for d in diags.items[loaded:] if not (d.code == "E136" or (
             d.code in ("E030", "E050") and d.message.startswith("unknown ")))]
-    if diags.has_errors:
-        return None
-    return Program(tuple(out), tuple(all_bodies), root_scenes, tuple(trackers))
+    program = None if diags.has_errors else Program(tuple(out), tuple(all_bodies), root_scenes, tuple(trackers))
+    return Compilation(files, table, bodies, poses, scenes.scripts, scenes, program)

@@ -73,6 +73,12 @@ class Scenes:
     def check_script(self, decl: Decl) -> None:
         self.scripts.check_script(decl)
 
+    def script_fps(self, decl: Decl) -> float | None:
+        """A script's own `fps`, read as its clips read it; None when it has none (it plays at the
+        scene's rate). For tools that show the rate apart from the clip (diff), which holds only a ratio."""
+        item = next((c for c in subtrees(decl.tree) if c.data == "fps"), None)
+        return self._fps(decl.path, item) if item is not None else None
+
     # -- scenes ---------------------------------------------------------------------------
     def scene(self, decl: Decl) -> Scene | None:
         path, tree = decl.path, decl.tree

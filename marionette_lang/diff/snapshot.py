@@ -1,29 +1,21 @@
 """One version compiled: its Program, plus the poses and scripts it folds away, by name.
 
-`compile_path` checks everything, but poses and scripts reach its Program only as unnamed
+The compile checks everything, but poses and scripts reach its Program only as unnamed
 key values inside the clips of scenes that play them, so a pose no scene plays, or which
-pose a key names, would be invisible. After `compile_path` has accepted the file, the
-same stages run once more to resolve every pose and script declaration on its own class.
+pose a key names, would be invisible. Once the compile has accepted the file, its own
+stages (`Compilation`) resolve every pose and script declaration on its own class.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from lark import Tree
-
-from marionette_lang.compiler import compile_path, units
+from marionette_lang.compiler import Compilation, compile_file
 from marionette_lang.compiler.syntax import subtrees, tokens
 from marionette_lang.core.diagnostics import Diagnostics
-from marionette_lang.core.ir import Program, Vec3
-
-if TYPE_CHECKING:  # the stages import the grammar, which imports the compiler package: see compile_path
-    from marionette_lang.compiler.bodies import Bodies
-    from marionette_lang.compiler.declarations import Table
-    from marionette_lang.compiler.poses import Poses
-    from marionette_lang.compiler.scripts import Scripts
+from marionette_lang.core.ir import Program, RecordingProcessor, Vec3
 
 Axis = tuple[str, int]  # (segment name, axis index)
 Point = tuple[float, float, str]  # a track point: frame, radians, ease
@@ -73,29 +65,23 @@ def from_library(path: str) -> bool:
     return Path(path).resolve().is_relative_to(STD_DIR)
 
 
-def snapshot(path: Path, diags: Diagnostics, clamp: bool = False, allow_outside_root: bool = False) -> Snapshot | None:
+def snapshot(path: Path, diags: Diagnostics, clamp: bool = False, allow_outside_root: bool = False, *,
+             recordings: Mapping[str, RecordingProcessor] | None = None) -> Snapshot | None:
     """The compiled version at `path`; None (with `diags` filled) when it has errors.
 
-    `allow_outside_root` lets `use` reach files outside the project root, as `--allow-outside-root` does."""
-    program = compile_path(path, diags, clamp=clamp, allow_outside_root=allow_outside_root)
-    if program is None:
+    `allow_outside_root` lets `use` reach files outside the project root, as `--allow-outside-root` does;
+    `recordings` are the processors for recorded takes, as the compiler takes them (the command layer's)."""
+    compiled = compile_file(path, diags, clamp=clamp, allow_outside_root=allow_outside_root, recordings=recordings)
+    if compiled.program is None:
         return None
-    from marionette_lang.compiler.bodies import Bodies
-    from marionette_lang.compiler.declarations import collect
-    from marionette_lang.compiler.poses import Poses
-    from marionette_lang.compiler.scenes import Scenes
-    from marionette_lang.compiler.source import load
-
-    quiet = Diagnostics()  # compile_path has reported everything already
-    table = collect(load(path.resolve(), quiet, allow_outside_root), quiet)  # as compile_path does
-    bodies = Bodies(table, quiet)
-    poses = Poses(table, bodies, quiet, clamp)
-    scripts = Scenes(table, bodies, poses, quiet, None, clamp).scripts
-    return Snapshot(program, _poses(table, bodies, poses), _scripts(table, bodies, scripts))
+    # The stages report into `diags` again, but nothing new: they cache what they resolved, and a
+    # script's clip at the default rate is the one the compile checked, so its reports are repeats.
+    return Snapshot(compiled.program, _poses(compiled), _scripts(compiled))
 
 
-def _poses(table: Table, bodies: Bodies, poses: Poses) -> dict[str, PoseSnap]:
+def _poses(compiled: Compilation) -> dict[str, PoseSnap]:
     """Every pose resolved on the class it is for."""
+    table, bodies, poses = compiled.table, compiled.bodies, compiled.poses
     out: dict[str, PoseSnap] = {}
     for name in (n for n, d in table.pose.items() if not from_library(d.path)):
         decl = poses.decl(name)
@@ -113,12 +99,13 @@ def _poses(table: Table, bodies: Bodies, poses: Poses) -> dict[str, PoseSnap]:
     return out
 
 
-def _scripts(table: Table, bodies: Bodies, scripts: Scripts) -> dict[str, ScriptSnap]:
+def _scripts(compiled: Compilation) -> dict[str, ScriptSnap]:
     """Every script resolved on its own class, at the default rate (its own fps is kept apart)."""
     from marionette_lang.compiler.scripts import DEFAULT_FPS
 
+    bodies, scripts = compiled.bodies, compiled.scripts
     out: dict[str, ScriptSnap] = {}
-    for name, decl in table.script.items():
+    for name, decl in compiled.table.script.items():
         if from_library(decl.path):
             continue
         target = scripts.target(decl)
@@ -131,15 +118,5 @@ def _scripts(table: Table, bodies: Bodies, scripts: Scripts) -> dict[str, Script
         keys = tuple(KeySnap(p, f, e) for p, f, e in zip(poses_named, clip.key_frames, eases, strict=True))
         tracks = {(body.segments[t.segment].name, t.axis): tuple(zip(t.frames, t.values, t.eases, strict=True))
                   for t in clip.tracks}
-        out[name] = ScriptSnap(target, _fps(decl.path, decl.tree), clip.interpolate, keys, tracks)
+        out[name] = ScriptSnap(target, compiled.scenes.script_fps(decl), clip.interpolate, keys, tracks)
     return out
-
-
-def _fps(path: str, tree: Tree) -> float | None:
-    """A script's own `fps` (a bare number or `24fps`), as compiler.scenes reads it."""
-    item = next((c for c in subtrees(tree) if c.data == "fps"), None)
-    if item is None:
-        return None
-    tok = item.children[0]
-    kind = units.RATE if units.split(str(tok))[1] else units.FACTOR
-    return units.token_quantity(path, tok, kind, Diagnostics())

@@ -1,5 +1,5 @@
 """Diagnostics as you type: compile a buffer (and the other open buffers it `use`s) and
-turn every diagnostic into an LSP one."""
+turn every diagnostic into an LSP one; the compilation is kept for lsp.symbols."""
 
 from __future__ import annotations
 
@@ -11,9 +11,10 @@ from pathlib import Path
 from lsprotocol import types
 from pygls.workspace.position_codec import PositionCodec
 
-from marionette_lang.compiler import compile_path
+from marionette_lang.compiler import Compilation, compile_file
 from marionette_lang.compiler.source import OUTSIDE_ROOT_FLAG, OUTSIDE_ROOT_HINT, unsaved
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
+from marionette_lang.core.ir import RecordingProcessor
 from marionette_lang.lsp.positions import lines_of, span_file, span_uri, to_range
 
 SEVERITY = {"error": types.DiagnosticSeverity.Error, "warning": types.DiagnosticSeverity.Warning}
@@ -22,16 +23,20 @@ HINTS = {OUTSIDE_ROOT_HINT: OUTSIDE_ROOT_HINT.replace(
     OUTSIDE_ROOT_FLAG, "start the language server as `marionette lsp --allow-outside-root` (docs/editors.md)")}
 
 
-def check(path: Path, overlay: Mapping[Path, str], allow_outside_root: bool = False) -> Diagnostics:
-    """Compile `path` as the compiler would, with the open buffers' texts in place of their files."""
+def check(path: Path, overlay: Mapping[Path, str], allow_outside_root: bool = False,
+          recordings: Mapping[str, RecordingProcessor] | None = None) -> tuple[Diagnostics, Compilation | None]:
+    """Compile `path` as the compiler would, with the open buffers' texts in place of their files.
+
+    The compilation comes back with the diagnostics so hover and go-to-definition (lsp.symbols) read
+    its stages instead of running them again; None when the compiler failed (E000)."""
     diags = Diagnostics()
     try:
         with unsaved(overlay):
-            compile_path(path, diags, allow_outside_root=allow_outside_root)
+            return diags, compile_file(path, diags, allow_outside_root=allow_outside_root, recordings=recordings)
     except Exception as exc:  # a compiler bug must not take the server down
         traceback.print_exc(file=sys.stderr)
         diags.error("E000", f"internal error in the compiler ({type(exc).__name__}: {exc}); please report it")
-    return diags
+    return diags, None
 
 
 def to_lsp(diags: Diagnostics, path: Path, text: str, codec: PositionCodec) -> list[types.Diagnostic]:

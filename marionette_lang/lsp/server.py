@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import os
 import sys
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,9 @@ from lsprotocol import types
 from pygls.lsp.server import LanguageServer
 
 from marionette_lang import __version__
-from marionette_lang.core.diagnostics import Span
+from marionette_lang.compiler import Compilation
+from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.ir import RecordingProcessor
 from marionette_lang.lsp.checks import check, to_lsp
 from marionette_lang.lsp.hover import hover
 from marionette_lang.lsp.positions import document_path, from_position, lines_of, shown_file, span_uri, to_range
@@ -21,19 +24,32 @@ from marionette_lang.lsp.stale import LineMap
 from marionette_lang.lsp.symbols import Index, Ref
 
 
+@dataclass
+class Parsed:
+    """A document's last version that parsed: its text, the files its check read, and the index of
+    that check; None once one of those other files was edited (made again when asked for)."""
+
+    text: str
+    reads: set[Path]
+    index: Index | None
+
+
 class MarionetteServer(LanguageServer):
-    """Compiles run one at a time off the event loop; a result older than its buffer is dropped."""
+    """Compiles run one at a time off the event loop; a result older than its buffer is dropped.
+
+    Hover and go-to-definition answer from the compilation of the document's latest check (an
+    `Index` over it), waiting for a check still running: a lookup compiles nothing itself."""
 
     def __init__(self) -> None:
         super().__init__("marionette", __version__)
         self.compiler = ThreadPoolExecutor(max_workers=1, thread_name_prefix="marionette-check")
         self.pending: dict[str, asyncio.Future[None]] = {}
-        self.generation = 0  # bumped by every edit: indexes of older generations are stale
-        self.indexes: dict[str, tuple[int, Index]] = {}
-        self.parsed: dict[str, str] = {}  # per document, the text of its last version that parsed
-        self.stale: dict[str, tuple[int, Index]] = {}  # indexes of those texts, as `indexes`
+        self.generation = 0  # bumped by every edit
+        self.indexes: dict[str, Index | None] = {}  # per document, its latest check's (None: the compiler failed)
+        self.parsed: dict[str, Parsed] = {}  # per document, its last version that parsed
         self.reads: dict[str, set[Path]] = {}  # per document, the files its last check read
         self.allow_outside_root = False  # `marionette lsp --allow-outside-root`
+        self.recordings: Mapping[str, RecordingProcessor] = {}  # the compiler's processors for recorded takes
 
     def overlay(self) -> dict[Path, str]:
         """Every open buffer's text, by the path it has (or will have) on disk."""
@@ -43,9 +59,16 @@ class MarionetteServer(LanguageServer):
         """Check `uri` again, and every open document whose last check read it (it `use`s it)."""
         self.generation += 1
         path = document_path(uri)
+        for other, last in self.parsed.items():
+            if other != uri and path in last.reads:
+                last.index = None  # its last version that parsed reads this file: check it again when asked
         for other in [uri, *(o for o, files in self.reads.items() if o != uri and path in files)]:
             if other in self.workspace.text_documents:
                 self.refresh(other)
+
+    def check(self, path: Path, overlay: dict[Path, str]) -> asyncio.Future[tuple[Diagnostics, Compilation | None]]:
+        return asyncio.get_running_loop().run_in_executor(self.compiler, check, path, overlay,
+                                                          self.allow_outside_root, self.recordings)
 
     def refresh(self, uri: str) -> None:
         old = self.pending.pop(uri, None)
@@ -58,44 +81,52 @@ class MarionetteServer(LanguageServer):
         if doc is None:
             return
         version, text, path = doc.version, doc.source, document_path(uri)
-        loop = asyncio.get_running_loop()
-        diags = await loop.run_in_executor(self.compiler, check, path, self.overlay(), self.allow_outside_root)
+        diags, compiled = await self.check(path, self.overlay())
         current = self.workspace.text_documents.get(uri)
         if current is None or current.version != version:
             return  # closed or edited meanwhile: a newer check is on its way
         self.reads[uri] = {shown_file(shown).resolve() for shown in diags.sources}
-        if not any(d.code == "E000" or (d.code == "E001" and d.span is not None
-                                        and shown_file(d.span.path).resolve() == path) for d in diags.items):
-            self.parsed[uri] = text  # this version parsed: hover and definition fall back on it later
+        index = self.indexes[uri] = Index(path, compiled) if compiled is not None else None
+        if index is not None and not any(d.code == "E001" and d.span is not None
+                                         and shown_file(d.span.path).resolve() == path for d in diags.items):
+            # this version parsed: hover and definition fall back on it later
+            self.parsed[uri] = Parsed(text, self.reads[uri], index)
         items = to_lsp(diags, path, text, self.workspace.position_codec)
         self.text_document_publish_diagnostics(types.PublishDiagnosticsParams(uri, items, version))
 
-    def index(self, uri: str) -> Index:
-        cached = self.indexes.get(uri)
-        if cached is None or cached[0] != self.generation:
-            cached = self.generation, Index(document_path(uri), self.overlay(), self.allow_outside_root)
-            self.indexes[uri] = cached
-        return cached[1]
+    async def index(self, uri: str) -> Index | None:
+        """The index of the document's latest check, once every check of it under way is done."""
+        while (task := self.pending.get(uri)) is not None and not task.done():
+            await asyncio.wait([task])  # not cancelled with this request; an edit may replace it meanwhile
+        return self.indexes.get(uri)
 
-    def stale_index(self, uri: str) -> tuple[Index, str] | None:
+    async def stale_index(self, uri: str) -> tuple[Index, str] | None:
         """The index of the document's last version that parsed (the other buffers as they are now)."""
-        text = self.parsed.get(uri)
-        if text is None:
+        last = self.parsed.get(uri)
+        if last is None:
             return None
-        cached = self.stale.get(uri)
-        if cached is None or cached[0] != self.generation:
-            overlay = {**self.overlay(), document_path(uri): text}
-            cached = self.generation, Index(document_path(uri), overlay, self.allow_outside_root)
-            self.stale[uri] = cached
-        return cached[1], text
+        if last.index is None:  # a file it reads was edited since: check that text with the buffers of now
+            generation = self.generation
+            diags, compiled = await self.check(document_path(uri), {**self.overlay(), document_path(uri): last.text})
+            if compiled is None:
+                return None
+            index = Index(document_path(uri), compiled)
+            if self.generation == generation and self.parsed.get(uri) is last:  # nothing edited meanwhile
+                last.reads, last.index = {shown_file(shown).resolve() for shown in diags.sources}, index
+            return index, last.text
+        return last.index, last.text
 
-    def lookup(self, uri: str, position: types.Position) -> Lookup:
+    async def lookup(self, uri: str, position: types.Position) -> Lookup | None:
         """What is under the cursor. While the buffer does not parse, the last version that did answers
         for the lines left as they were (`stale.LineMap`), its spans moved to where they are now."""
-        index = self.index(uri)
+        index = await self.index(uri)
+        if index is None:
+            return None
+        then = None if index.parsed else await self.stale_index(uri)
+        if uri not in self.workspace.text_documents:
+            return None  # closed meanwhile
         lines = lines_of(self.workspace.get_text_document(uri).source)
         line, col = from_position(position, lines, self.workspace.position_codec)
-        then = None if index.parsed else self.stale_index(uri)
         if then is None:
             return Lookup(index, index.at(line, col), lines, None)
         moves = LineMap(lines_of(then[1]), lines)
@@ -147,15 +178,16 @@ def did_close(ls: MarionetteServer, params: types.DidCloseTextDocumentParams) ->
         pending.cancel()
     ls.indexes.pop(uri, None)
     ls.parsed.pop(uri, None)
-    ls.stale.pop(uri, None)
     ls.edited(uri)
     ls.reads.pop(uri, None)
     ls.text_document_publish_diagnostics(types.PublishDiagnosticsParams(uri, []))
 
 
 @server.feature(types.TEXT_DOCUMENT_HOVER)
-def on_hover(ls: MarionetteServer, params: types.HoverParams) -> types.Hover | None:
-    found = ls.lookup(params.text_document.uri, params.position)
+async def on_hover(ls: MarionetteServer, params: types.HoverParams) -> types.Hover | None:
+    found = await ls.lookup(params.text_document.uri, params.position)
+    if found is None:
+        return None
     text = hover(found.index, found.ref) if found.ref is not None else None
     where = found.here(found.ref.span) if found.ref is not None else None
     if text is None or where is None:
@@ -165,8 +197,10 @@ def on_hover(ls: MarionetteServer, params: types.HoverParams) -> types.Hover | N
 
 
 @server.feature(types.TEXT_DOCUMENT_DEFINITION)
-def on_definition(ls: MarionetteServer, params: types.DefinitionParams) -> types.Location | None:
-    found = ls.lookup(params.text_document.uri, params.position)
+async def on_definition(ls: MarionetteServer, params: types.DefinitionParams) -> types.Location | None:
+    found = await ls.lookup(params.text_document.uri, params.position)
+    if found is None:
+        return None
     span = found.index.definition(found.ref) if found.ref is not None else None
     if span is None:
         return None
@@ -189,11 +223,13 @@ def on_formatting(ls: MarionetteServer, params: types.DocumentFormattingParams) 
                                ls.workspace.position_codec)
 
 
-def serve(allow_outside_root: bool = False) -> int:
+def serve(allow_outside_root: bool = False, recordings: Mapping[str, RecordingProcessor] | None = None) -> int:
     """Speak LSP on stdin and stdout; anything else printed goes to stderr, not into the stream.
 
-    `allow_outside_root` lets `use` leave the project root, as `check --allow-outside-root` does."""
+    `allow_outside_root` lets `use` leave the project root, as `check --allow-outside-root` does;
+    `recordings` are the compiler's processors for recorded takes (the command layer's)."""
     server.allow_outside_root = allow_outside_root
+    server.recordings = recordings or {}
     protocol_out = os.fdopen(os.dup(sys.stdout.fileno()), "wb")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     sys.stdout = sys.stderr

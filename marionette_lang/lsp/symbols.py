@@ -1,24 +1,23 @@
 """What the name under the cursor means and where it is defined.
 
-An `Index` is the compiler's own front end (loading with `use`, the symbol table, bodies
-and poses resolved on demand) run over a document and the files it brings in; lookups
-classify the token under the cursor by the syntax around it.
+An `Index` reads the compilation lsp.checks made of a document and the files it brings in
+(the loaded files, the symbol table, bodies and poses), so a lookup runs no stage again;
+lookups classify the token under the cursor by the syntax around it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from lark import Token, Tree
 
-from marionette_lang.compiler.bodies import Bodies
-from marionette_lang.compiler.declarations import KIND_OF, Decl, collect
-from marionette_lang.compiler.poses import REST, Poses
-from marionette_lang.compiler.source import STD_DIR, display, load, unsaved
+from marionette_lang.compiler import Compilation
+from marionette_lang.compiler.declarations import KIND_OF, Decl
+from marionette_lang.compiler.poses import REST
+from marionette_lang.compiler.source import STD_DIR, display
 from marionette_lang.compiler.syntax import child, span, tokens
-from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.diagnostics import Span
 from marionette_lang.core.ir import Body, Segment
 from marionette_lang.grammar import ParsedFile
 
@@ -40,20 +39,18 @@ class Ref:
 
 
 class Index:
-    """A document and every file it `use`s, as the compiler reads them (errors ignored)."""
+    """A document and every file it `use`s, as its compilation read them (errors ignored)."""
 
-    def __init__(self, path: Path, overlay: Mapping[Path, str], allow_outside_root: bool = False):
-        diags = Diagnostics()
+    def __init__(self, path: Path, compiled: Compilation):
         self.path = path.resolve()
         self.shown = display(self.path)
-        with unsaved(overlay):
-            loaded = load(self.path, diags, allow_outside_root)
-        self.files: dict[str, ParsedFile] = {f.path: f for f in loaded.files}
+        self.files: dict[str, ParsedFile] = {f.path: f for f in compiled.loaded.files}
         # References are rewritten in the trees to table keys (`lib.female_50` for a module brought
         # in `as lib`), so a name under the cursor is looked up in the table as it is.
-        self.table = collect(loaded, diags)
-        self.bodies = Bodies(self.table, diags)
-        self.poses = Poses(self.table, self.bodies, diags, clamp=False)
+        self.table = compiled.table
+        # Resolved by the compile already; what one resolved anew here reports goes to the compile's
+        # bag, published before, so a lookup adds no diagnostic.
+        self.bodies, self.poses = compiled.bodies, compiled.poses
 
     @property
     def parsed(self) -> bool:
