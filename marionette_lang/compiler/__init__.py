@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 from lark import Tree
 
 from marionette_lang.compiler.syntax import span
-from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.core.ir import Body, Program, RecordingProcessor, Scene
 from marionette_lang.core.names import did_you_mean
 
@@ -184,7 +184,11 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
         out.append(compiled)
     table.drop_repeats(diags)
     if lost:
-        diags.items[loaded:] = [d for d in diags.items[loaded:] if not (d.code == "E136" or (
-            d.code in ("E030", "E050") and d.message.startswith("unknown ")))]
+        diags.keep(_not_follow_on, loaded)
     program = None if diags.has_errors else Program(tuple(out), tuple(all_bodies), root_scenes, tuple(trackers))
     return Compilation(files, table, bodies, poses, scenes.scripts, scenes, program)
+
+
+def _not_follow_on(d: Diagnostic) -> bool:
+    """After a file failed to load: an `unknown` name or a module it would have provided is noise."""
+    return not (d.code == "E136" or (d.code in ("E030", "E050") and d.message.startswith("unknown ")))

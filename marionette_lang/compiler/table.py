@@ -46,5 +46,4 @@ class Table:
     def drop_repeats(self, diags: Diagnostics) -> None:
         """Drop the later stages' "unknown" errors at references compiler.scopes reported itself."""
         if self.claimed:
-            diags.items[:] = [d for d in diags.items if d in self.reported
-                              or not (d.code == "E030" and d.span in self.claimed)]
+            diags.keep(lambda d: d in self.reported or not (d.code == "E030" and d.span in self.claimed))

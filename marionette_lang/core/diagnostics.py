@@ -7,6 +7,7 @@ all of a file's errors at once (SPEC section 7).
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -37,25 +38,28 @@ class Diagnostics:
 
     items: list[Diagnostic] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)
-    # What `items` holds, for `_add`'s repeat check without a list scan. Rebuilt when `items` changed
-    # length behind its back (stages filter it in place, diff appends to it); an edit that keeps the
-    # length (one removed and one appended before the next add) would leave it stale.
+    # What `items` holds, for `add`'s repeat check without a list scan. Change `items` only through
+    # `add` and `keep`, which keep this in step (it is made from `items` once, if they were given).
     _seen: set[Diagnostic] = field(default_factory=set, init=False, repr=False, compare=False)
-    _seen_count: int = field(default=0, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._seen = set(self.items)
 
     def error(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
-        self._add(Diagnostic("error", code, message, span, hint))
+        self.add(Diagnostic("error", code, message, span, hint))
 
     def warning(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
-        self._add(Diagnostic("warning", code, message, span, hint))
+        self.add(Diagnostic("warning", code, message, span, hint))
 
-    def _add(self, diag: Diagnostic) -> None:
-        if self._seen_count != len(self.items):
-            self._seen, self._seen_count = set(self.items), len(self.items)
+    def add(self, diag: Diagnostic) -> None:
         if diag not in self._seen:  # a shared file seen twice must not repeat itself
             self._seen.add(diag)
             self.items.append(diag)
-            self._seen_count += 1
+
+    def keep(self, wanted: Callable[[Diagnostic], bool], start: int = 0) -> None:
+        """Drop the diagnostics from `start` on that are not `wanted` (follow-on noise), in place."""
+        self.items[start:] = [d for d in self.items[start:] if wanted(d)]
+        self._seen = set(self.items)
 
     @property
     def errors(self) -> list[Diagnostic]:

@@ -173,5 +173,5 @@ def relabel(diags: Diagnostics, sides: list[Side]) -> Diagnostics:
     out = Diagnostics(sources={name(k): v for k, v in diags.sources.items()})
     for d in diags.items:
         span = replace(d.span, path=name(d.span.path)) if d.span is not None else None
-        out.items.append(replace(d, message=name(d.message), span=span, hint=name(d.hint) if d.hint else None))
+        out.add(replace(d, message=name(d.message), span=span, hint=name(d.hint) if d.hint else None))
     return out
