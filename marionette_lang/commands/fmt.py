@@ -1,7 +1,8 @@
 """`marionette fmt FILE... [--check] [--diff]` (SPEC section 7, docs/fmt.md).
 
 Plain `fmt` rewrites each file that changes, atomically; `--check` (for CI) and `--diff` write
-nothing. A file that does not read or parse is reported as `check` reports it and left as it is.
+nothing. A file that does not read or parse is reported as `check` reports it and left as it is;
+one that cannot be written (a read-only folder) is reported as E061, and the others still run.
 The formatter (format/) is imported by `run`: `marionette check` does not pay for it.
 """
 
@@ -28,25 +29,25 @@ def arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import difflib
 
-    from marionette_lang.compiler.source import _read, display
+    from marionette_lang.compiler.source import decode_source, display, read_source
     from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.format import FormatError, format_source
     from marionette_lang.format.files import rewrite, sources
 
     status = Exit.OK
     for path in sources(args.files):
-        shown = display(path.resolve())
         diags = Diagnostics()
-        text = _read(path, diags, None)
+        raw = read_source(path, diags, None)
+        text = None if raw is None else decode_source(path, raw, diags)
         try:
-            if text is None:
+            if raw is None or text is None:
                 raise FormatError(diags)
+            shown = display(path.resolve())
             formatted = format_source(text, shown)
         except FormatError as exc:
             exc.diagnostics.print()
             status = Exit.INPUT_ERROR
             continue
-        raw = path.read_bytes()
         if formatted.encode("utf-8") == raw:
             continue
         if args.diff:
@@ -59,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
                 print(shown)
             status = Exit.INPUT_ERROR
         elif not args.diff:
-            rewrite(path, formatted)
+            try:
+                rewrite(path, formatted)
+            except OSError as exc:
+                diags.error("E061", f"cannot write `{shown}`: {exc.strerror or exc}", None,
+                            "make the file and its folder writable, or run `marionette fmt --check`")
+                diags.print()
+                status = Exit.INPUT_ERROR
+                continue
             print(f"formatted {shown}", file=sys.stderr)
     return status

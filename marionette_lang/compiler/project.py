@@ -16,9 +16,11 @@ from pathlib import Path
 
 from marionette_lang.compiler.paths import display
 from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.inputs import InputError, is_input, read_bounded
 from marionette_lang.core.names import did_you_mean
 
 CONFIG = "marionette.toml"
+MAX_CONFIG_BYTES = 1 << 20
 # What marionette.toml may hold: table -> key -> type. Unknown keys are warnings, so a file
 # written for a newer marionette still compiles here.
 SCHEMA: dict[str, dict[str, type]] = {"project": {"name": str}}
@@ -36,7 +38,7 @@ def find_project(entry: Path, diags: Diagnostics) -> Project:
     """The project of `entry` (a resolved file): the nearest marionette.toml's folder, else its own."""
     for folder in (entry.parent, *entry.parent.parents):
         config = folder / CONFIG
-        if config.is_file():
+        if is_input(config):
             return Project(folder, _read_config(config, diags), config)
     return Project(entry.parent)
 
@@ -45,9 +47,12 @@ def _read_config(path: Path, diags: Diagnostics) -> str | None:
     """The project name from marionette.toml; its errors are E137, unknown keys W137."""
     shown = display(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        diags.error("E137", f"cannot read `{shown}`: {getattr(exc, 'strerror', None) or exc}")
+        text = read_bounded(path, MAX_CONFIG_BYTES).decode("utf-8")
+    except InputError as exc:
+        diags.error("E137", f"cannot read `{shown}`: {exc.reason}")
+        return None
+    except UnicodeDecodeError as exc:
+        diags.error("E137", f"cannot read `{shown}`: {exc}")
         return None
     diags.sources[shown] = text
     try:

@@ -9,6 +9,7 @@ Include cycles are reported with the whole chain; a file reached twice (a diamon
 from __future__ import annotations
 
 import codecs
+import os
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from contextvars import ContextVar
@@ -22,6 +23,7 @@ from marionette_lang.compiler.paths import STD_DIR, display, named
 from marionette_lang.compiler.project import Project, escape, find_project
 from marionette_lang.compiler.syntax import child, span, tokens
 from marionette_lang.core.diagnostics import Diagnostics, Span
+from marionette_lang.core.inputs import InputError, path_problem, read_bounded
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.grammar import ParsedFile, parse
 
@@ -84,7 +86,7 @@ def load(path: Path, diags: Diagnostics, allow_outside_root: bool = False) -> Lo
     A depth-first walk over `use` lines with an explicit stack (the files being read, each
     with its `use` lines still to follow), so a long chain of files needs no deep recursion.
     """
-    entry = path.resolve()
+    entry = _resolved(path) or Path(os.path.abspath(path))  # a link loop is reported when it is read
     loaded = Loaded(entry, find_project(entry, diags), [], {})
     done: set[Path] = set()
     stack: list[tuple[Path, ParsedFile, Iterator[Tree]]] = []
@@ -129,20 +131,37 @@ def _read(path: Path, diags: Diagnostics, at: Span | None) -> str | None:
     text = (_UNSAVED.get() or {}).get(path)
     if text is not None:
         return _unsaved(text)
+    data = read_source(path, diags, at)
+    return None if data is None else decode_source(path, data, diags)
+
+
+def decode_source(path: Path, data: bytes, diags: Diagnostics) -> str | None:
+    """A source file's bytes as text, as the lexer reads it; None after E001 when they are not UTF-8."""
+    data = data.removeprefix(codecs.BOM_UTF8)  # a byte-order mark is allowed and dropped
+    data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")  # universal newlines, as read_text has
     try:
-        if path.stat().st_size > MAX_FILE_BYTES:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        _not_utf8(path, data, exc, diags)
+        return None
+
+
+def read_source(path: Path, diags: Diagnostics, at: Span | None) -> bytes | None:
+    """A source file's bytes as stored, or None after E010: only a regular file (links followed) of
+    at most MAX_FILE_BYTES is read (core.inputs), so a FIFO, a device or a huge file is refused."""
+    try:
+        return read_bounded(path, MAX_FILE_BYTES)
+    except InputError as exc:
+        if exc.too_large:
             diags.error("E010", f"`{display(path)}` is larger than {MAX_FILE_BYTES} bytes", at)
-            return None
-        data = path.read_bytes().removeprefix(codecs.BOM_UTF8)  # a byte-order mark is allowed and dropped
-        data = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")  # universal newlines, as read_text has
-        try:
-            return data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            _not_utf8(path, data, exc, diags)
-            return None
-    except OSError as exc:
-        diags.error("E010", f"cannot read `{display(path)}`: {exc.strerror}", at)
+        else:
+            diags.error("E010", f"cannot read `{_shown(path)}`: {exc.reason}", at)
     return None
+
+
+def _shown(path: Path) -> str:
+    """`display`, safe for a path the system would refuse (a NUL byte, too long)."""
+    return display(path) if path_problem(path) is None else repr(str(path))[1:-1]
 
 
 def _unsaved(text: str) -> str:
@@ -207,19 +226,36 @@ def _resolve_use(use: Tree, path: Path, shown: str, diags: Diagnostics, root: Pa
             return None, where
         return STD_DIR / f"{parts[1]}.mar", where
     rel = str(arg)[1:-1]
-    target = (path.parent / rel).resolve()
+    problem = path_problem(rel) or path_problem(path.parent / rel)
+    if problem is not None:  # before the path reaches the system, which would raise
+        diags.error("E010", f"cannot use `{repr(rel)[1:-1]}`: {problem}", where,
+                    "paths in `use` are relative to the file that says them")
+        return None, where
+    target = _resolved(path.parent / rel)
+    if target is None:
+        diags.error("E010", f"cannot use `{rel}`: its symbolic links loop or cannot be followed", where,
+                    "paths in `use` are relative to the file that says them")
+        return None, where
     out = escape(rel, path, root) if root is not None else None
     if out is not None:
         diags.error(out.code, f"`use \"{rel}\"` {out.what} (include chain: "
                     f"{loaded.chain(path, display(target))})", where, OUTSIDE_ROOT_HINT)
         return None, where
-    if not target.is_file() and target not in (_UNSAVED.get() or {}):  # an unsaved buffer may be new
+    if not target.exists() and target not in (_UNSAVED.get() or {}):  # an unsaved buffer may be new
         siblings = [p.stem for p in target.parent.glob("*.mar")] if target.parent.is_dir() else []
         hint = did_you_mean(Path(rel).stem, siblings, lambda stem: stem + ".mar")  # ".mar" is no likeness
         diags.error("E010", f"cannot find `{rel}` (looked for `{display(target)}`)", where,
                     hint or "paths in `use` are relative to the file that says them")
         return None, where
     return target, where
+
+
+def _resolved(path: Path) -> Path | None:
+    """`path.resolve()`, or None where the system cannot follow its links (a loop raises)."""
+    try:
+        return path.resolve()
+    except (OSError, RuntimeError):
+        return None
 
 
 def _check_version(parsed: ParsedFile, diags: Diagnostics) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from marionette_lang.core.inputs import path_problem
 from marionette_lang.core.outputs import write_text_atomic
 
 
@@ -13,6 +14,9 @@ def sources(paths: list[Path]) -> list[Path]:
     """The files named, with a folder standing for every `.mar` file under it (sorted)."""
     out: list[Path] = []
     for path in paths:
+        if path_problem(path) is not None:  # reported when it is read, as any unreadable file
+            out.append(path)
+            continue
         out += sorted(p for p in path.rglob("*.mar") if p.is_file()) if path.is_dir() else [path]
     return out
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
 from marionette_lang.core.exits import Exit
+from marionette_lang.core.inputs import InputError, path_problem, read_bounded
 from marionette_lang.core.outputs import writable_folder, write_text_atomic
 from marionette_lang.core.take import Take, save_take
 from marionette_lang.interchange.bvh import Bvh, BvhError, parse_bvh
@@ -61,17 +62,25 @@ def output_path(given: Path | None, source: Path, suffix: str, diags: Diagnostic
         diags.error("E060", f"cannot write `{out}`: this command writes a `{suffix}` file", None,
                     f"name the output `{out.with_suffix(suffix).name}`")
         return None
+    problem = path_problem(out)
+    if problem is not None:  # before the path reaches the system, which raises for it
+        diags.error("E061", f"cannot write `{out}`: {problem}", None, f"name a {suffix} file")
+        return None
     if out.is_dir():
         diags.error("E061", f"cannot write `{out}`: it is a folder", None, f"name a {suffix} file")
         return None
     return out if writable_folder(out, str(out), diags) else None
 
 
-def read_input(path: Path, diags: Diagnostics) -> bytes | None:
+MAX_BVH_BYTES = 1 << 29  # 512 MB of text: hours of motion capture; a larger file is refused, not parsed
+
+
+def read_input(path: Path, diags: Diagnostics, limit: int = MAX_BVH_BYTES) -> bytes | None:
+    """The file's bytes, or None after E100: a regular file (links followed) of at most `limit` bytes."""
     try:
-        return path.read_bytes()
-    except OSError as exc:
-        diags.error("E100", f"cannot read `{path}`: {exc.strerror or exc}", None, "check the path")
+        return read_bounded(path, limit)
+    except InputError as exc:
+        diags.error("E100", f"cannot read `{path}`: {exc.reason}", None, "check the path")
         return None
 
 

@@ -11,18 +11,26 @@ recorded (`--up y` turns a +Y-up lab to +Z up).
 
 from __future__ import annotations
 
+import os
+import struct
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.exits import Exit
+from marionette_lang.core.inputs import InputError, check_input, open_input
 from marionette_lang.core.take import MAX_FRAMES, Take, save_take
 from marionette_lang.interchange.bvh_import import UP, output_path, unique
 
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "in": 0.0254}
 MAX_RATE = 100_000.0
+MAX_C3D_BYTES = 1 << 32  # the file itself, checked before it is opened
+PROCESSORS = (84, 85, 86)  # the parameter section's 4th byte: Intel, DEC, MIPS
 
 
 class C3dError(Exception):
@@ -31,40 +39,103 @@ class C3dError(Exception):
         self.code, self.message, self.hint = code, message, hint
 
 
-def _labels(reader: object, count: int) -> list[str]:
+# What the c3d package raises on a damaged file: its own checks are asserts ("SCALE: cannot get value
+# as float32 array"), and damaged words reach numpy and struct as overflows (a uint16 frame count),
+# short buffers ("buffer is smaller than requested size") and impossible shapes. These are caught only
+# around calls into the package (`_reading`), so an error in this module's own code stays a traceback.
+_READER_ERRORS = (AssertionError, ValueError, TypeError, IndexError, KeyError, OverflowError, ZeroDivisionError,
+                  struct.error, EOFError)
+_DAMAGED = "the header or parameter section is damaged"
+_FRAMES_DAMAGED = "the parameter section (which the frames are read by) or the data section is damaged"
+
+
+@contextmanager
+def _reading(doing: str, hint: str = _DAMAGED) -> Iterator[None]:
+    """Around calls into the c3d package: their failure on a damaged file, while `doing`, is an E115."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    except _READER_ERRORS as exc:
+        why = " ".join(str(exc).split())
+        why = why if len(why) <= 160 else why[:157] + "..."
+        raise C3dError("E115", f"not a readable C3D file: {doing} failed ({type(exc).__name__}: {why})",
+                       hint) from None
+
+
+def _labels(reader: Any, count: int) -> list[str]:
     """POINT:LABELS, continued by LABELS2, LABELS3, ... past 255 points; blanks get `point_N`."""
     raw: list[str] = []
     for key in ("POINT:LABELS", *(f"POINT:LABELS{k}" for k in range(2, 100))):
-        param = reader.get(key)  # type: ignore[attr-defined]
-        if param is None or len(raw) >= count:
+        with _reading("reading its point labels"):
+            param = reader.get(key)
+            strings = None if param is None or len(raw) >= count else list(param.string_array)
+        if strings is None:
             break
-        raw += [str(s) for s in param.string_array]
+        raw += [str(s) for s in strings]
     names = [s.strip() or f"point_{i + 1}" for i, s in enumerate(raw[:count])]
     names += [f"point_{i + 1}" for i in range(len(names), count)]
     return unique(names, set())
+
+
+def _frames(reader: Any) -> Iterator[np.ndarray]:
+    """The reader's frames' points, each step of its iterator inside `_reading`: a damaged data block
+    fails there, while what the caller does with a frame is outside it."""
+    with _reading("reading its frames", _FRAMES_DAMAGED):
+        frames = reader.read_frames(copy=False, analog_transform=False)
+    while True:
+        with _reading("reading its frames", _FRAMES_DAMAGED):
+            item = next(frames, None)
+        if item is None:
+            return
+        yield item[1]
+
+
+def _processor_problem(handle: BinaryIO, block: int) -> str | None:
+    """Why the parameter section's processor byte is not one the reader knows, or None. Checked before
+    the reader is made: it leaves an unknown type unhandled and fails with an UnboundLocalError."""
+    if block < 1:
+        return f"its header puts the parameter section at block {block}"
+    handle.seek((block - 1) * 512 + 3)
+    byte = handle.read(1)
+    if not byte:
+        return f"it ends before its parameter section (block {block})"
+    if byte[0] not in PROCESSORS:
+        return f"its processor type {byte[0]} is not Intel (84), DEC (85) or MIPS (86)"
+    return None
 
 
 def read_c3d(path: Path) -> tuple[Take, int]:
     """The points take and its count of missing samples; raises C3dError."""
     import c3d
 
-    size = path.stat().st_size
-    with path.open("rb") as handle:
+    try:
+        handle = open_input(path, MAX_C3D_BYTES)
+    except InputError as exc:
+        raise C3dError("E100", f"cannot read `{path}`: {exc.reason}", "check the path") from None
+    size = os.fstat(handle.fileno()).st_size
+    with handle:
         head = handle.read(2)
         if len(head) < 2 or head[1] != 0x50:
             raise C3dError("E115", "not a C3D file (its second byte is not the C3D mark 0x50)",
                            "C3D files start with a 512-byte header; is this another format?")
+        why = _processor_problem(handle, head[0])
+        if why is not None:
+            raise C3dError("E115", f"not a readable C3D file: {why}", _DAMAGED)
         handle.seek(0)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 reader = c3d.Reader(handle)
-        except Exception as exc:  # the reader signals bad headers with many exception types
-            raise C3dError("E115", f"not a readable C3D file ({type(exc).__name__}: {exc})",
-                           "the header or parameter section is damaged") from None
-        # The reader hands out numpy scalars (uint16 for most header words): Python ints, so sums cannot wrap.
-        points, rate, first = int(reader.point_used), float(reader.point_rate), int(reader.first_frame)
-        frames, last = int(reader.frame_count), int(reader.last_frame)
+        except _READER_ERRORS as exc:  # the reader signals bad headers with many exception types
+            raise C3dError("E115", f"not a readable C3D file ({type(exc).__name__}: {exc})", _DAMAGED) from None
+        # The reader hands out numpy scalars (uint16 for most header words): Python ints, so sums cannot
+        # wrap, and the frame count is taken from the first and last frames here (the reader's own
+        # frame_count subtracts them as uint16 and overflows on a damaged header).
+        with _reading("reading its header and parameters"):
+            points, rate = int(reader.point_used), float(reader.point_rate)
+            first, last = int(reader.first_frame), int(reader.last_frame)
+        frames = last - first + 1
         if points <= 0:
             raise C3dError("E117", "the file holds no 3D points (POINT:USED is 0)", "analog-only files have no markers")
         if not 0 < rate <= MAX_RATE:
@@ -72,23 +143,31 @@ def read_c3d(path: Path) -> tuple[Take, int]:
         if not 0 < frames <= MAX_FRAMES:
             raise C3dError("E117", f"{frames:,} frames (first {first}, last {last}) is outside "
                            f"1..{MAX_FRAMES:,}")
-        param = reader.get("POINT:UNITS")
-        units = param.string_value.strip().lower() if param is not None else "mm"
+        with _reading("reading its header and parameters"):
+            param = reader.get("POINT:UNITS")
+            units = str(param.string_value).strip().lower() if param is not None else "mm"
         if units not in UNITS:
             raise C3dError("E117", f"unknown POINT:UNITS `{units}`", "expected mm, cm, m or in")
-        word = 4 if reader.point_scale < 0 else 2
-        frame_bytes = (4 * points + int(reader.analog_used) * int(reader.analog_per_frame)) * word
-        start = (int(reader.header.data_block) - 1) * 512
+        with _reading("reading its header and parameters"):
+            scale, analog = float(reader.point_scale), int(reader.analog_used)
+            per_frame, data_block = int(reader.analog_per_frame), int(reader.header.data_block)
+        if per_frame < 0:
+            raise C3dError("E117", f"ANALOG:RATE is {per_frame} samples per frame, below 0",
+                           "the analog rate is a whole multiple of the point rate")
+        word = 4 if scale < 0 else 2
+        frame_bytes = (4 * points + analog * per_frame) * word
+        start = (data_block - 1) * 512
         held = max(size - start, 0) // frame_bytes
         if held < frames:
             raise C3dError("E116", f"the file is truncated: it ends in frame {first + held} ({held:,} of {frames:,} "
                            f"frames, {first}..{last}, are complete)", "re-export or re-copy the file")
         raw = np.empty((frames, points, 4), dtype=np.float32)
         got = 0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            for got, (_, pts, _) in enumerate(reader.read_frames(copy=False, analog_transform=False), start=1):
-                raw[got - 1] = pts[:, :4]
+        for got, pts in enumerate(_frames(reader), start=1):
+            if got > frames:  # more than first..last announced: the reader and this count disagree
+                raise C3dError("E115", f"not a readable C3D file: it holds more than its {frames:,} frames "
+                               f"({first}..{last})", _DAMAGED)
+            raw[got - 1] = pts[:, :4]
         if got < frames:
             raise C3dError("E116", f"the file is truncated: it ends in frame {first + got}", "re-export the file")
         names = _labels(reader, points)
@@ -105,9 +184,9 @@ def import_c3d(src: Path, output: Path | None = None, *, up: str = "z") -> int:
     (diagnostics printed, nothing written). `up` is the lab's up axis, "z" (kept as recorded) or "y"."""
     diags = Diagnostics()
     out = output_path(output, src, ".npz", diags)
-    if out is not None and not src.is_file():
-        diags.error("E100", f"cannot read `{src}`: " + ("it is a folder" if src.is_dir() else "no such file"), None,
-                    "check the path")
+    problem = check_input(src, MAX_C3D_BYTES) if out is not None else None
+    if problem is not None:
+        diags.error("E100", f"cannot read `{src}`: {problem}", None, "check the path")
         out = None
     if out is None:
         diags.print()

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from marionette_lang.core.inputs import InputError, read_bounded
 from marionette_lang.core.outputs import write_text_atomic
 
 SENSOR_MAX = 4095  # codes 0..4095 on u and v; continuous units run from -0.5 to 4095.5
@@ -25,6 +26,7 @@ MISSING = -1  # the code of a spot the camera did not see
 FORMAT = "marionette-rig"
 VERSION = 1
 MAX_LUT_NODES = 1025
+MAX_RIG_BYTES = 1 << 28  # a rig of many cameras with full lookup tables is tens of MB; more is not a rig
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -242,37 +244,40 @@ def to_json(rig: Rig) -> str:
 
 
 def from_json(text: str, where: str = "rig.json") -> Rig:
-    """Parse and check rig.json text; every problem is a RigError naming `where`."""
+    """Parse and check rig.json text; every problem is a RigError naming `where`. Each entry's type
+    is checked before it is used, so a hand-edited or damaged file fails here, saying where, not as
+    a TypeError (or a number read out of a string) somewhere in the solver."""
     try:
         doc = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except RecursionError:  # "cameras": [[[[...]]]] 100,000 deep: the decoder recurses once a level
+        raise RigError(f"{where}: not JSON that can be read (its lists or objects nest too deeply)") from None
+    except ValueError as exc:  # JSONDecodeError, and an integer of more than 4,300 digits
         raise RigError(f"{where}: not JSON ({exc})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise RigError(f"{where}: not a rig file (no 'format' = '{FORMAT}' entry)")
     if doc.get("version") != VERSION:
-        raise RigError(f"{where}: rig format version {doc.get('version')} is not supported (this is version {VERSION})")
+        raise RigError(f"{where}: rig format version {_shown(doc.get('version'))} is not supported "
+                       f"(this is version {VERSION})")
     if doc.get("sensor_max") != SENSOR_MAX or not isinstance(doc.get("cameras"), list):
         raise RigError(f"{where}: needs sensor_max {SENSOR_MAX} and a list of cameras")
     cameras, luts, rms = [], [], []
     for i, entry in enumerate(doc["cameras"]):
         try:
+            if not isinstance(entry, dict):
+                raise ValueError(f"expected an object, got {_shown(entry)}")
             rows = entry["rotation"]
             if not isinstance(rows, list) or len(rows) != 3:
                 raise ValueError("rotation must be 3 rows of 3 numbers")
+            if not isinstance(entry["name"], str):
+                raise ValueError(f"'name' must be text, got {_shown(entry['name'])}")
             cameras.append(Camera(
-                str(entry["name"]), float(entry["focal"]), _floats(entry["principal"], 2),  # type: ignore[arg-type]
+                entry["name"], _number(entry["focal"], "focal"), _floats(entry["principal"], 2),  # type: ignore[arg-type]
                 as_mat3(_floats(row, 3) for row in rows), as_vec3(_floats(entry["position"], 3)),
                 _floats(entry["distortion"], 4),  # type: ignore[arg-type]
             ))
             if "lut" in entry:
-                du, dv = (np.array(entry["lut"][k], dtype=np.float64) for k in ("du", "dv"))
-                nodes = int(entry["lut"]["nodes"])
-                if not 2 <= nodes <= MAX_LUT_NODES or du.shape != (nodes, nodes) or dv.shape != du.shape:
-                    raise ValueError(f"lut needs du and dv of {nodes} x {nodes} nodes (2..{MAX_LUT_NODES})")
-                if not (np.isfinite(du).all() and np.isfinite(dv).all()):
-                    raise ValueError("lut holds a value that is not finite")
-                luts.append(Lut(du, dv))
-                rms.append(float(entry["rms"]))
+                luts.append(_lut(entry["lut"]))
+                rms.append(_number(entry["rms"], "rms"))
         except (KeyError, TypeError, ValueError) as exc:
             raise RigError(f"{where}: camera {i}: {exc}") from None
     try:
@@ -281,22 +286,87 @@ def from_json(text: str, where: str = "rig.json") -> Rig:
         raise RigError(f"{where}: {exc}") from None
 
 
+def _lut(lut: Any) -> Lut:
+    """A camera's `lut` entry: `nodes` an integer in 2..MAX_LUT_NODES, `du` and `dv` that many rows of
+    that many finite numbers. ValueError otherwise."""
+    if not isinstance(lut, dict):
+        raise ValueError(f"lut must be an object, got {_shown(lut)}")
+    nodes = lut["nodes"]
+    if not _is_int(nodes) or not 2 <= nodes <= MAX_LUT_NODES:
+        raise ValueError(f"lut needs a whole number of nodes (2..{MAX_LUT_NODES}), got {_shown(nodes)}")
+    tables = []
+    for key in ("du", "dv"):
+        rows = lut[key]
+        if not isinstance(rows, list) or len(rows) != nodes or not all(isinstance(r, list) and len(r) == nodes
+                                                                       for r in rows):
+            raise ValueError(f"lut needs du and dv of {nodes} x {nodes} nodes (2..{MAX_LUT_NODES})")
+        try:
+            table = np.array(rows)  # numbers give an int or float array; text, null or 2**70 do not
+        except (ValueError, TypeError, OverflowError):
+            table = np.array(())
+        if table.shape != (nodes, nodes) or table.dtype.kind not in "iuf":
+            raise ValueError(f"lut {key} must hold only numbers")
+        table = table.astype(np.float64)
+        if not np.isfinite(table).all():
+            raise ValueError("lut holds a value that is not finite")
+        tables.append(table)
+    return Lut(tables[0], tables[1])
+
+
 def save_rig(path: Path, rig: Rig) -> None:
     write_text_atomic(Path(path), to_json(rig))
 
 
 def load_rig(path: Path) -> Rig:
+    """Read and check rig.json: a regular file (links followed) of at most MAX_RIG_BYTES, in UTF-8
+    (core.inputs), so a FIFO or /dev/zero named as a calibration is refused, not waited on."""
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        data = read_bounded(path, MAX_RIG_BYTES)
+    except InputError as exc:
+        raise RigError(f"{path}: cannot read ({exc.reason})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RigError(f"{path}: not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     return from_json(text, str(path))
 
 
 def _floats(values: Any, count: int) -> tuple[float, ...]:
     if not isinstance(values, list) or len(values) != count:
-        raise ValueError(f"expected a list of {count} numbers, got {values!r}")
-    return tuple(float(v) for v in values)
+        raise ValueError(f"expected a list of {count} numbers, got {_shown(values)}")
+    return tuple(_number(v, "a list's item") for v in values)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _number(value: Any, what: str) -> float:
+    """A JSON number as a finite float; ValueError for text, true, null, a list, NaN or 1e999."""
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ValueError(f"{what} must be a number, got {_shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer literal of more digits than a float holds
+        raise ValueError(f"{what} is too large: {_shown(value)}") from None
+    if not np.isfinite(number):
+        raise ValueError(f"{what} must be finite, got {_shown(value)}")
+    return number
+
+
+def _shown(value: Any) -> str:
+    """A value from the file in a message: short, and never the repr of a nested container (which
+    could be a megabyte long, or nest deep enough that repr itself recurses too far)."""
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if value is None:
+        return "null"
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**30:
+        return f"an integer of some {int(value.bit_length() * 0.30103) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _emit(value: Any, depth: int) -> str:

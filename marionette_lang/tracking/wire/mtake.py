@@ -9,14 +9,17 @@ validated, so nothing is re-encoded and `decode_all` reads them back bit for bit
 from __future__ import annotations
 
 import json
+import math
 import os
 import struct
+import threading
 import time
 import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, BinaryIO, NamedTuple
 
+from marionette_lang.core.inputs import InputError, open_input
 from marionette_lang.tracking.wire.decode import FrameBatch, decode_all
 from marionette_lang.tracking.wire.protocol import DecodeEvent, EventKind
 
@@ -24,6 +27,8 @@ MAGIC = b"MTAKE\r\n\x1a"  # the \r\n and ^Z catch a file mangled by text-mode co
 VERSION = 1
 FRAMES, EVENT, NOTE = 1, 2, 3  # record types: raw frames, a DecodeEvent, a recorder note (JSON)
 MAX_RECORD = 1 << 24  # a larger length is damage, not data: refused before anything is allocated
+MAX_HEADER = 1 << 20  # the header's JSON, likewise
+MAX_TAKE_BYTES = 1 << 34  # 16 GiB, hours of a suit at 120 Hz: a larger file is not a recording
 BATCH_RECORDS = 32  # fsync after this many records ...
 BATCH_SECONDS = 0.05  # ... or this long after the oldest unflushed one, whichever comes first
 _DAMAGE = {EventKind.GARBAGE, EventKind.CRC, EventKind.TRUNCATED, EventKind.VERSION, EventKind.BAUD}
@@ -69,9 +74,11 @@ class MtakeWriter:
     recorder had; os.fsync, which only a power cut needs, runs every 32 records or 50 ms after the
     oldest unsynced one: at 120 Hz a read brings a frame or two, so that is ~20 syncs a second, cheap
     on any disk, and a power cut loses at most 50 ms. An existing take is reopened after its last
-    good record (a torn tail from a crash is cut off), so a restarted recorder carries on in it."""
+    good record (a torn tail from a crash is cut off), so a restarted recorder carries on in it.
+    With `sync_thread` the syncs run on a thread of their own: the recorder's, whose next read must
+    not wait on a slow disk (one fsync took 150 ms on the shared development machine)."""
 
-    def __init__(self, path: Path | str, header: dict[str, Any] | None = None) -> None:
+    def __init__(self, path: Path | str, header: dict[str, Any] | None = None, sync_thread: bool = False) -> None:
         self.path = Path(path)
         self._unsynced, self._since = 0, 0.0
         if self.path.exists() and self.path.stat().st_size > 0:
@@ -86,6 +93,7 @@ class MtakeWriter:
             self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
             self._write(_HEAD.pack(MAGIC, VERSION, len(text)) + text + struct.pack("<I", zlib.crc32(text)))
             os.fsync(self._fd)
+        self._syncer = _Syncer(self._fd) if sync_thread else None
 
     def write_frames(self, frames: bytes | list[bytes]) -> None:
         """Validated wire frames, concatenated (frames are self-delimiting: one record per batch)."""
@@ -106,11 +114,17 @@ class MtakeWriter:
 
     def flush(self) -> None:
         if self._unsynced:
-            os.fsync(self._fd)
+            if self._syncer is not None:
+                self._syncer.request()
+            else:
+                os.fsync(self._fd)
         self._unsynced = 0
 
     def close(self) -> None:
         if self._fd >= 0:
+            if self._syncer is not None:
+                self._syncer.stop()
+                self._syncer, self._unsynced = None, 1  # the last sync is the caller's, whatever the thread did
             self.flush()
             os.close(self._fd)
             self._fd = -1
@@ -135,60 +149,199 @@ class MtakeWriter:
             view = view[os.write(self._fd, view):]
 
 
+class _Syncer:
+    """os.fsync of one descriptor on a thread of its own, when asked (fsync releases the GIL). A
+    failed sync is raised on the next request or at the stop, on the caller's thread."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd, self.due, self.done = fd, threading.Event(), False
+        self.error: OSError | None = None
+        self.thread = threading.Thread(target=self._run, name="mtake-sync", daemon=True)
+        self.thread.start()
+
+    def request(self) -> None:
+        self._raise()
+        self.due.set()
+
+    def stop(self) -> None:
+        self.done = True
+        self.due.set()
+        self.thread.join()
+        self._raise()
+
+    def _raise(self) -> None:
+        if self.error is not None:
+            error, self.error = self.error, None
+            raise error
+
+    def _run(self) -> None:
+        while True:
+            self.due.wait()
+            self.due.clear()
+            if self.done:
+                return
+            try:
+                os.fsync(self.fd)
+            except OSError as exc:
+                self.error = exc
+
+
 def read_mtake(path: Path | str) -> MtakeContents:
     """Header, frames, events and notes; stops at the first incomplete or damaged record and says so.
-    Only a damaged header is an error (MtakeError): a damaged record is what a crash leaves."""
+    Only a damaged header is an error (MtakeError): a damaged record is what a crash leaves. A record
+    whose CRC holds but whose contents are not what this module writes (bad JSON, a missing field,
+    an unknown event kind) was not made by a recorder, so it is an MtakeError too.
+
+    The file is read record by record (a regular file, links followed, of at most MAX_TAKE_BYTES:
+    core.inputs), never whole, so a huge or sparse file costs only what its good records hold."""
     where = str(path)
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise MtakeError(f"{where}: cannot read the take ({exc.strerror or exc})") from None
-    if len(data) < _HEAD.size or data[:8] != MAGIC:
+        handle = open_input(path, MAX_TAKE_BYTES)
+    except InputError as exc:
+        raise MtakeError(f"{where}: cannot read the take ({exc.reason})") from None
+    with handle:
+        try:
+            return _read(handle, where)
+        except OSError as exc:
+            raise MtakeError(f"{where}: cannot read the take ({exc.strerror or exc})") from None
+
+
+def _read(handle: BinaryIO, where: str) -> MtakeContents:
+    head = handle.read(_HEAD.size)
+    if len(head) < _HEAD.size or head[:8] != MAGIC:
         raise MtakeError(f"{where}: not a .mtake file (no '{MAGIC[:5].decode()}' magic)")
-    _, version, size = _HEAD.unpack_from(data)
+    _, version, size = _HEAD.unpack(head)
     if version != VERSION:
         raise MtakeError(f"{where}: .mtake version {version} is not supported (this is version {VERSION})")
-    end = _HEAD.size + size + 4
-    text = data[_HEAD.size:_HEAD.size + size]
-    if len(data) < end or struct.unpack_from("<I", data, end - 4)[0] != zlib.crc32(text):
+    if size > MAX_HEADER:
+        raise MtakeError(f"{where}: the take's header claims {size:,} bytes: damaged")
+    rest = handle.read(size + 4)
+    text = rest[:size]
+    if len(rest) < size + 4 or struct.unpack_from("<I", rest, size)[0] != zlib.crc32(text):
         raise MtakeError(f"{where}: the take's header is cut short or damaged")
-    header = json.loads(text)
-    at, records, problem = end, 0, ""
+    header = _header(_json(text, where, "the take's header"), where)
+    at, records, problem = _HEAD.size + size + 4, 0, ""
     chunks: list[bytes] = []
     events: list[DecodeEvent] = []
     notes: list[dict[str, Any]] = []
-    while at < len(data):
-        if len(data) - at < _LEAD.size + 4:
-            problem = f"the last {len(data) - at} bytes are a record cut short"
+    while True:
+        first = handle.read(_LEAD.size + 4)  # the smallest record: a lead and a CRC
+        if not first:
             break
-        length, kind = _LEAD.unpack_from(data, at)
-        stop = at + 4 + length + 4
+        if len(first) < _LEAD.size + 4:
+            problem = f"the last {len(first)} bytes are a record cut short"
+            break
+        length, kind = _LEAD.unpack_from(first)
         if not 1 <= length <= MAX_RECORD:
             problem = f"the record at byte {at} claims {length} bytes: damaged"
             break
-        if stop > len(data):
-            problem = f"the record at byte {at} is cut short ({len(data) - at} of {stop - at} bytes)"
+        record = first + handle.read(length - 1)
+        if len(record) < length + 8:
+            problem = f"the record at byte {at} is cut short ({len(record)} of {length + 8} bytes)"
             break
-        payload = data[at + 5:stop - 4]
-        if struct.unpack_from("<I", data, stop - 4)[0] != zlib.crc32(payload, zlib.crc32(data[at:at + 5])):
+        payload = record[_LEAD.size:-4]
+        if struct.unpack_from("<I", record, len(record) - 4)[0] != zlib.crc32(payload, zlib.crc32(record[:5])):
             problem = f"the record at byte {at} fails its CRC-32: damaged"
             break
         if kind == FRAMES:
             chunks.append(payload)
         elif kind == EVENT:
-            e = json.loads(payload)
-            events.append(DecodeEvent(EventKind(e["kind"]), e["offset"], e["frame_number"], e["count"],
-                                      e["message"], e["hint"]))
+            events.append(_event(_json(payload, where, f"the event record at byte {at}"), where, at))
         elif kind == NOTE:
-            notes.append(json.loads(payload))
+            notes.append(_note(_json(payload, where, f"the note record at byte {at}"), where, at))
         else:
             problem = f"the record at byte {at} has unknown type {kind}"
             break
-        at, records = stop, records + 1
+        at, records = at + length + 8, records + 1
+    total = max(os.fstat(handle.fileno()).st_size, at)
     raw = b"".join(chunks)
     batch, found = decode_all(raw)
     trouble = [e for e in found if e.kind in _DAMAGE]  # lost and repeated numbers are the stream's, not damage
     if trouble and not problem:  # cannot happen for a file this module wrote: each chunk was validated
         problem = f"stored frames do not decode cleanly: {trouble[0].message}"
-    return MtakeContents(header, batch, events, notes, ReadReport(records, len(batch), at, len(data) - at, problem),
-                         raw)
+    return MtakeContents(header, batch, events, notes, ReadReport(records, len(batch), at, total - at, problem), raw)
+
+
+def _json(data: bytes, where: str, what: str) -> dict[str, Any]:
+    """A JSON object as this module writes them; MtakeError naming `what` otherwise."""
+    try:
+        value = json.loads(data)
+    except (ValueError, RecursionError) as exc:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise MtakeError(f"{where}: {what} is not valid JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise MtakeError(f"{where}: {what} is not a JSON object")
+    return value
+
+
+# The fields each JSON record kind is written with, and their types: a stored field of another type
+# (a list where a number was written, a number where text was) was not written by a recorder, and
+# would otherwise fail far from here (an unhashable kind, float() of a list). Fields not listed are a
+# caller's own (a header's extras, a note's details) and are kept as they are.
+_NUMBER = (int, float)
+_HEADER_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "format": str, "created": str, "port": str, "baud": int, "tracker": str, "start_time": _NUMBER,
+    "scene_file": str, "scene": str, "figure": str, "rate": _NUMBER,
+}
+_NOTE_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "what": str, "time": _NUMBER, "at_byte": int, "message": str, "after_seconds": _NUMBER, "stats": dict,
+    "reconnects": int, "samples": int, "unseen": int,
+}
+_NOTE_NEEDS = ("what", "time")  # what write_note always writes
+_EVENT_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "kind": str, "offset": int, "frame_number": (int, type(None)), "count": int, "message": str, "hint": str,
+}
+
+
+def _shown(value: Any) -> str:
+    """A stored value in a message: short, and never repr() of a nested container (which can be
+    hundreds of levels deep, so repr could itself recurse too far) or of a megabyte of text."""
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return "a list"
+    if value is None:
+        return "null"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _typed(record: dict[str, Any], fields: dict[str, type | tuple[type, ...]], what: str) -> None:
+    """Each listed field present in `record` has its type (a bool is not a number; a float is finite)."""
+    for name, kind in fields.items():
+        if name not in record:
+            continue
+        value = record[name]
+        if not isinstance(value, kind) or isinstance(value, bool) or (
+                isinstance(value, float) and not math.isfinite(value)):
+            raise MtakeError(f"{what}: '{name}' is {_shown(value)}, of the wrong type")
+
+
+def _header(header: dict[str, Any], where: str) -> dict[str, Any]:
+    """The take's header, its known fields of the types MtakeWriter and the recorder write."""
+    _typed(header, _HEADER_FIELDS, f"{where}: the take's header")
+    if header.get("rate", 0) < 0:
+        raise MtakeError(f"{where}: the take's header: 'rate' is {_shown(header['rate'])}, below 0")
+    return header
+
+
+def _note(note: dict[str, Any], where: str, at: int) -> dict[str, Any]:
+    """A stored recorder note: `what` and `time` as write_note writes them, its details typed."""
+    what = f"{where}: the note record at byte {at}"
+    for name in _NOTE_NEEDS:
+        if name not in note:
+            raise MtakeError(f"{what} has no '{name}'")
+    _typed(note, _NOTE_FIELDS, what)
+    return note
+
+
+def _event(e: dict[str, Any], where: str, at: int) -> DecodeEvent:
+    """A stored DecodeEvent, with each field of the type event_json wrote."""
+    what = f"{where}: the event record at byte {at}"
+    for name in _EVENT_FIELDS:
+        if name not in e:
+            raise MtakeError(f"{what} has no '{name}'")
+    _typed(e, _EVENT_FIELDS, what)
+    kinds = {k.value: k for k in EventKind}
+    if e["kind"] not in kinds:
+        raise MtakeError(f"{what} has an unknown event kind {_shown(e['kind'])} (known: {', '.join(map(str, kinds))})")
+    return DecodeEvent(kinds[e["kind"]], e["offset"], e["frame_number"], e["count"], e["message"], e["hint"])
