@@ -1,25 +1,30 @@
 """The compiler: source files in, checked IR out, every diagnostic collected.
 
 Stages (each its own module): source (loading and `use`), declarations (symbol
-table), bodies, poses, scripts, scenes. `compile_file` runs them all, applies the
-memory budget before anything is allocated at runtime, and hands back every stage's
+table), bodies, poses, scripts, scenes. `compile_file` runs them all, with the budgets
+(`budget`: memory, points) applied by the scenes stage from declared sizes before any frame
+is sampled or allocated at runtime, and hands back every stage's
 result as one `Compilation`, so a tool that needs more than the Program (diff, the
 language server) reads it there instead of running the stages again.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from lark import Tree
-
-from marionette_lang.compiler.syntax import span
+from marionette_lang.compiler.budget import (  # noqa: F401 (the budget's names, as callers reach them)
+    BYTES_PER_JOINT_FRAME,
+    DEFAULT_MEMORY_BUDGET,
+    joint_count,
+    memory_budget_from_env,
+    scene_bytes,
+    size,
+)
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
-from marionette_lang.core.ir import Body, Program, RecordingProcessor, Scene
+from marionette_lang.core.ir import Program, RecordingProcessor, Scene
 from marionette_lang.core.names import did_you_mean
 
 if TYPE_CHECKING:  # the stages are imported when a compile runs: importing the package stays light
@@ -30,36 +35,8 @@ if TYPE_CHECKING:  # the stages are imported when a compile runs: importing the 
     from marionette_lang.compiler.scripts import Scripts
     from marionette_lang.compiler.source import Loaded
 
-DEFAULT_MEMORY_BUDGET = 2 * 1024**3
 # A file not UTF-8 or with a syntax error, unreadable, an unknown module, a `use` leaving the project root.
 LOAD_FAILURES = {"E001", "E010", "E012", "E130", "E131", "E132"}
-# Peak runtime bytes per joint and frame: local and world 4x4 float64 matrices,
-# angles, quaternions and the float32 copies handed to USD.
-BYTES_PER_JOINT_FRAME = 400
-
-
-def memory_budget_from_env() -> int:
-    value = os.environ.get("MARIONETTE_MEMORY_BUDGET")
-    return int(value) if value and value.isdigit() else DEFAULT_MEMORY_BUDGET
-
-
-def joint_count(body: Body) -> int:
-    """Segments plus one end joint per leaf (SPEC section 6)."""
-    parents = {s.parent for s in body.segments}
-    return len(body.segments) + sum(1 for i in range(len(body.segments)) if i not in parents)
-
-
-def size(n: int) -> str:
-    """A byte count for people: `2 GiB`, `1005.83 GiB`, `97.66 KiB`, `512 bytes`."""
-    for unit, scale in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
-        if abs(n) >= scale:
-            return f"{n / scale:.2f}".rstrip("0").rstrip(".") + f" {unit}"
-    return f"{n} bytes"
-
-
-def scene_bytes(scene: Scene) -> int:
-    return scene.frame_count * sum(joint_count(f.body) for f in scene.figures) * BYTES_PER_JOINT_FRAME
-
 
 @dataclass(frozen=True)
 class Compilation:
@@ -144,7 +121,7 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
     table = collect(files, diags)
     bodies = Bodies(table, diags)
     poses = Poses(table, bodies, diags, clamp)
-    scenes = Scenes(table, bodies, poses, diags, max_points, clamp, recordings)
+    scenes = Scenes(table, bodies, poses, diags, max_points, clamp, recordings, memory_budget=budget)
     all_bodies = bodies.all()
     for name in table.pose:
         decl = poses.decl(name)
@@ -154,7 +131,7 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
         scenes.check_script(script)
     checker = Trackers(bodies, diags)
     trackers = [t for t in (checker.tracker(d, table.body) for d in table.tracker.values()) if t is not None]
-    root = display(Path(path).resolve())
+    root = display(files.entry)  # resolved by load, which also survives a link loop
     root_scenes = tuple(table.scene_order.get(root, ())) or tuple(table.scene)
     wanted = list(table.scene)
     if scene is not None:
@@ -167,21 +144,9 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
             wanted = [scene]
     out: list[Scene] = []
     for name in wanted:
-        compiled = scenes.scene(table.scene[name])
-        if compiled is None:
-            continue
-        need = scene_bytes(compiled)
-        if need > budget:
-            decl = table.scene[name]
-            frames = next((t for t in decl.tree.children if isinstance(t, Tree) and t.data == "frames"), None)
-            diags.error("E052", f"scene `{name}` needs about {size(need)} "
-                        f"({compiled.frame_count} frames x {sum(joint_count(f.body) for f in compiled.figures)} "
-                        f"joints), over the memory budget of {size(budget)}",
-                        decl.span if frames is None else span(decl.path, frames),
-                        "shorten `frames`, or raise the budget with --memory-budget BYTES "
-                        "(or MARIONETTE_MEMORY_BUDGET)")
-            continue
-        out.append(compiled)
+        compiled = scenes.scene(table.scene[name])  # over a budget: None, refused before the work
+        if compiled is not None:
+            out.append(compiled)
     table.drop_repeats(diags)
     if lost:
         diags.keep(_not_follow_on, loaded)

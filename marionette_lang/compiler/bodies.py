@@ -331,7 +331,8 @@ class Bodies:
             n = stack.pop()
             order.append(n)
             stack.extend(reversed(children[n]))
-        missing = [n for n in segs if n not in order and n != "root"]
+        placed = set(order)  # a set: a list's `in` would make a long chain cost its length squared
+        missing = [n for n in segs if n not in placed and n != "root"]
         if missing:
             self._report_cycles(missing, segs)
             return None
@@ -350,9 +351,11 @@ class Bodies:
             if start in reported:
                 continue
             path_: list[str] = []
+            on_path: set[str] = set()  # beside the list, so a long loop is walked in linear time
             n = start
-            while n not in path_:
+            while n not in on_path:
                 path_.append(n)
+                on_path.add(n)
                 n = segs[n].parent[0]  # type: ignore[index]
             loop = [*path_[path_.index(n):], n]
             reported.update(loop)

@@ -12,7 +12,7 @@ from functools import partial
 
 from lark import Token, Tree
 
-from marionette_lang.compiler import units
+from marionette_lang.compiler import budget, units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
 from marionette_lang.compiler.motion import MotionSources
@@ -55,8 +55,9 @@ def _fps(diags: Diagnostics, path: str, item: Tree) -> float | None:
 class Scenes:
     def __init__(self, table: Table, bodies: Bodies, poses: Poses, diags: Diagnostics,
                  max_points: int | None = None, clamp: bool = False,
-                 recordings: Mapping[str, RecordingProcessor] | None = None):
+                 recordings: Mapping[str, RecordingProcessor] | None = None, *, memory_budget: int | None = None):
         self.table, self.bodies, self.poses, self.diags = table, bodies, poses, diags
+        self.budget = memory_budget if memory_budget is not None else budget.memory_budget_from_env()
         self.styles = StyleReader(diags, max_points)
         self.motion = MotionSources(diags, clamp)
         # `.mtake` via a tracker, through the processor the command layer gave; `.npz` to motion
@@ -125,17 +126,57 @@ class Scenes:
                     cameras.append(cam)
         if not ok:
             return None
+        frames_item = next((t for t in subtrees(tree) if t.data == "frames"), None)
         if frames is None:
-            ends = [(c.start + c.length / c.rate, c) for f in figures for c in f.clips]
-            end, last = max(ends, key=lambda e: e[0], default=(0.0, None))
-            if last is not None and not end <= MAX_FRAME:  # a very slow script runs past any frame
+            last = max((c for f in figures for c in f.clips), key=budget.motion_end, default=None)
+            if last is not None and not budget.motion_end(last) <= MAX_FRAME:  # a very slow script runs past any frame
                 self.diags.error("E051", f"{last.name} ends after frame {MAX_FRAME:.0e}", last.span,
                                  "give the scene `frames A..B`, or check the script's fps")
                 return None
-            frames = (0, math.ceil(end))
+            frames = budget.frame_span(None, [last] if last is not None else [])
+            where = decl.span if last is None else last.span  # the play that sets the scene's length
+        else:
+            where = decl.span if frames_item is None else span(path, frames_item)
+        if not self._fits(decl, frames, figures, where, frames_item is not None):
+            return None  # refused from the declared sizes, before a frame is sampled
         for figure in figures:
             self.scripts.check_frames(decl.name, figure, frames[0], frames[1])
         return Scene(decl.name, fps, frames[0], frames[1], tuple(figures), tuple(cameras), decl.span)
+
+    def _fits(self, decl: Decl, frames: tuple[int, int], figures: list[Figure], where: Span, declared: bool) -> bool:
+        """The scene's budgets (compiler.budget), checked before any frame is sampled: the runtime's
+        frames x joints and the joint paths against the memory budget (E052), the clouds' points
+        over all figures against the points cap (E071). `where` is what sets the frames."""
+        name = decl.name
+        count = budget.frame_count(frames)
+        bodies = [f.body for f in figures]
+        need = budget.runtime_bytes(count, bodies)
+        hint = "raise the budget with --memory-budget BYTES (or MARIONETTE_MEMORY_BUDGET)"
+        if need > self.budget:
+            joints = sum(budget.joint_count(b) for b in bodies)
+            self.diags.error("E052", f"scene `{name}` needs about {budget.size(need)} ({count} frames x {joints} "
+                             f"joints), over the memory budget of {budget.size(self.budget)}", where,
+                             ("shorten `frames`, or " if declared else "give the scene `frames A..B`, shorten the "
+                              "play (its `then` counts, track frames or the script's `fps`), or ") + hint)
+            return False
+        paths = budget.path_bytes(bodies)
+        if need + paths > self.budget:
+            deepest = max(figures, key=lambda f: budget.path_chars(f.body))
+            self.diags.error("E052", f"scene `{name}` needs about {budget.size(need + paths)} with its USD joint "
+                             f"paths ({budget.path_chars(deepest.body):,} characters for figure `{deepest.name}` "
+                             f"alone), over the memory budget of {budget.size(self.budget)}", deepest.span,
+                             "every joint's path names all its ancestors: flatten the deepest chain of parents, "
+                             "or " + hint)
+            return False
+        points = budget.cloud_points(f.styles.cloud.points for f in figures)
+        cap = self.styles.max_points
+        if points > cap and not self.styles.over_cap:
+            self.diags.error("E071", f"scene `{name}` has {points:,} cloud points over its {len(figures)} figures, "
+                             f"over the cap of {cap:,} points a scene", decl.span,
+                             "every figure's cloud is sampled and written, drawn or not: lower `points` in "
+                             "`style cloud`, or raise the cap with --max-points N (or MARIONETTE_MAX_POINTS)")
+            return False
+        return True
 
     def _figure(self, scene: Decl, item: Tree, fps: float, styles: Styles) -> Figure | None:
         path = scene.path

@@ -46,6 +46,7 @@ class StyleReader:
     def __init__(self, diags: Diagnostics, max_points: int | None = None):
         self.diags = diags
         self.max_points = max_points if max_points is not None else max_points_from_env()
+        self.over_cap = False  # a figure's `points` was refused (E071): a scene's total would repeat it
 
     def read(self, path: str, blocks: list[Tree], base: Styles) -> Styles:
         """Apply `blocks` (style trees, in source order) over `base`."""
@@ -115,6 +116,7 @@ class StyleReader:
             self.diags.error("E070", f"`{name}` cannot be negative ({value})", where, _EXAMPLES[name])
             return cloud
         if name == "points" and count > self.max_points:
+            self.over_cap = True
             self.diags.error("E071", f"points {value} is over the cap of {self.max_points} points per figure",
                              where, "lower `points`, or raise the cap with --max-points N "
                              "(or MARIONETTE_MAX_POINTS)")

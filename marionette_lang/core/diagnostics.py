@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TextIO
 
 
@@ -78,6 +79,30 @@ class Diagnostics:
             print(self.render(diag), file=stream)
 
 
+@lru_cache(maxsize=8)
+def _lines(text: str) -> tuple[str, ...]:
+    """A text's lines, split once per text rather than once per diagnostic (N errors in one file
+    would cost N x its size). Lines end at "\n" only, as the lexer counts them; str.splitlines
+    would also break at \f, \v, U+2028 and others, which may sit in comments and strings."""
+    return tuple(ln.removesuffix("\r") for ln in text.split("\n"))
+
+
+SHOWN = 240  # a longer source line is shown as this much of it around the caret
+
+
+def _window(src: str, col: int, width: int) -> tuple[str, int, int]:
+    """A line of at most SHOWN characters is shown whole; a longer one (a 1 MB line with an error
+    on each statement would print it once an error) as SHOWN of them from a little before the
+    span, with `...` where it was cut. Returns the text, the caret's column and its width."""
+    if len(src) <= SHOWN:
+        return src, col, width
+    start = max(0, min(col - 1 - SHOWN // 4, len(src) - SHOWN))
+    end = start + SHOWN
+    shown = ("..." if start else "") + src[start:end] + ("..." if end < len(src) else "")
+    at = col - start + (3 if start else 0)
+    return shown, at, max(1, min(width, end - (col - 1)))
+
+
 def render(diag: Diagnostic, sources: dict[str, str]) -> str:
     """`path:line:col: error[E123]: message`, the source line, a caret run, a hint.
 
@@ -94,15 +119,15 @@ def render(diag: Diagnostic, sources: dict[str, str]) -> str:
         lines.append(f"{span.path}:{span.line}:{span.col}: {head}")
         text = sources.get(span.path)
         if text is not None:
-            # Lines end at "\n" only, as the lexer counts them; str.splitlines would also
-            # break at \f, \v, U+2028 and others, which may sit in comments and strings.
-            src_lines = [ln.removesuffix("\r") for ln in text.split("\n")]
+            src_lines = _lines(text)
             if 1 <= span.line <= len(src_lines):
-                src = src_lines[span.line - 1].expandtabs(1)
+                src = src_lines[span.line - 1]  # expandtabs(1) maps a tab to one space: columns stay
                 width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1
+                src, col, width = _window(src, span.col, width)
+                src = src.expandtabs(1)
                 gutter = f"{span.line:>4} | "
                 lines.append(gutter + src)
-                lines.append(" " * (len(gutter) + span.col - 1) + "^" * max(1, width))
+                lines.append(" " * (len(gutter) + col - 1) + "^" * max(1, width))
     lines.extend(f"  {detail}" for detail in details)
     if diag.hint:
         lines.append(f"  hint: {diag.hint}")

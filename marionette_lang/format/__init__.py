@@ -9,9 +9,13 @@ what a file means.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from itertools import zip_longest
+
 from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedInput
 
+from marionette_lang.compiler.collector import paused
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.format.align import render
 from marionette_lang.format.layout import Layout
@@ -35,7 +39,14 @@ class FormatterBug(AssertionError):
 
 def format_source(text: str, path: str = "<string>") -> str:
     """`text` in the canonical layout. Newlines are normalised to `\\n` and a byte-order mark
-    dropped, as the compiler reads files. Raises `FormatError` if `text` does not parse."""
+    dropped, as the compiler reads files. Raises `FormatError` if `text` does not parse.
+    The cyclic collector is paused meanwhile, as for a compile (compiler.collector): the trees,
+    tokens and layout only grow until the text is out, and its passes over them grew as size squared."""
+    with paused():
+        return _format(text, path)
+
+
+def _format(text: str, path: str) -> str:
     text = text.removeprefix("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
     lark = parser()
     try:
@@ -59,17 +70,27 @@ def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str, lark: Lark
         toks2, tree2 = tokens_and_tree(lark, out)
     except UnexpectedInput as exc:
         raise FormatterBug(f"the formatted text does not parse: {exc}") from None
-    if _shape(tree2) != _shape(tree) or _words(toks2) != _words(toks):
+    if not _same_tree(tree2, tree) or any(a != b for a, b in zip_longest(_words(toks2), _words(toks))):
         raise FormatterBug("the formatted text means something else than the input")
     if [c.text.rstrip() for c in comments(out)] != [c.text.rstrip() for c in comments(text)]:
         raise FormatterBug("the formatted text lost or reordered a comment")
 
 
-def _words(toks: list[Token]) -> list[tuple[str, str]]:
-    return [(t.type, str(t)) for t in toks if t.type != SEP]
+def _words(toks: list[Token]) -> Iterator[tuple[str, str]]:
+    return ((t.type, str(t)) for t in toks if t.type != SEP)
 
 
-def _shape(tree: Tree | Token) -> object:
-    if isinstance(tree, Token):
-        return (tree.type, str(tree))
-    return (str(tree.data), [_shape(c) for c in tree.children])
+def _same_tree(a: Tree | Token, b: Tree | Token) -> bool:
+    """Equal node names, and equal tokens (type and text), walked side by side: no copy of either
+    tree is built, and no recursion, so a long or deep file costs its size once."""
+    stack: list[tuple[Tree | Token, Tree | Token]] = [(a, b)]
+    while stack:
+        x, y = stack.pop()
+        if isinstance(x, Token) or isinstance(y, Token):
+            if not (isinstance(x, Token) and isinstance(y, Token) and x.type == y.type and str(x) == str(y)):
+                return False
+        elif str(x.data) != str(y.data) or len(x.children) != len(y.children):
+            return False
+        else:
+            stack.extend(zip(x.children, y.children, strict=True))
+    return True

@@ -27,10 +27,6 @@ from marionette_lang.usd.specs import attr
 
 CLOUD_WIDTH = 0.006  # metres: the diameter of every cloud point
 STICK_WIDTH = 0.01  # metres: the width of every stick
-# Bytes per point and frame that `--bake` may hold at its peak: float32 points and normals in the
-# layer (24), the saved file's copy, and the self-check's read-back. Measured peaks (100,000 points
-# x 90 frames) were about 37 bytes for .usdc and 100 for .usda, whose text writer holds more.
-BAKE_BYTES_PER_POINT_FRAME = 144
 
 T = Sdf.ValueTypeNames
 
@@ -71,19 +67,9 @@ def expected_counts(figure: Figure, skel: Skeleton) -> tuple[int, int]:
     return (figure.styles.cloud.points if has_volume else 0), len(ends)
 
 
-def bake_bytes(scene: Scene) -> int:
-    """What `--bake` needs for the per-frame points of the scene's clouds and sticks."""
-    return bake_points(scene) * scene.frame_count * BAKE_BYTES_PER_POINT_FRAME
-
-
-def bake_points(scene: Scene) -> int:
-    """An upper bound on the points `--bake` poses at each frame: every cloud, and two ends per segment."""
-    return sum(f.styles.cloud.points + 2 * len(f.body.segments) for f in scene.figures)
-
-
 def bake_fits(scene: Scene, budget: int | None, diags: Diagnostics) -> bool:
     """Whether `--bake` fits the memory budget (with the scene's own need); E052 if not."""
-    from marionette_lang.compiler import memory_budget_from_env, scene_bytes, size
+    from marionette_lang.compiler.budget import bake_bytes, bake_points, memory_budget_from_env, scene_bytes, size
 
     limit = budget if budget is not None else memory_budget_from_env()
     need = scene_bytes(scene) + bake_bytes(scene)

@@ -1,0 +1,112 @@
+"""Budgets: what a scene will cost, estimated from its declared sizes before anything is built.
+
+One estimate a resource, each from sizes the source declares (frames, joints, points, names), so
+a scene that would outrun memory is refused in time proportional to its text, not to its frames:
+the frames its plays span (`frames`, or the end of the longest play at the ratio of rates), the
+runtime arrays (frames x joints), the clouds (points over all figures) and the USD joint paths
+(every joint names its whole ancestry, so a deep chain costs depth squared). docs/budgets.md
+gives the rules; compile, render, export and the language server all compile through
+`compile_file`, so they share them, and `usd.geometry.bake_fits` adds `--bake`'s points here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable
+
+from marionette_lang.core.ir import Body, Motion, Scene
+
+DEFAULT_MEMORY_BUDGET = 2 * 1024**3
+# Peak runtime bytes per joint and frame: local and world 4x4 float64 matrices,
+# angles, quaternions and the float32 copies handed to USD.
+BYTES_PER_JOINT_FRAME = 400
+# Peak bytes per character of USD joint paths: the path strings, their tokens in the skeleton's
+# and the animation's joint lists, and the layer's copies (a 20,000-deep chain of 1.4e9 path
+# characters peaked at 5.5 GB).
+BYTES_PER_PATH_CHAR = 4
+# Bytes per point and frame that `--bake` may hold at its peak: float32 points and normals in the
+# layer (24), the saved file's copy, and the self-check's read-back. Measured peaks (100,000 points
+# x 90 frames) were about 37 bytes for .usdc and 100 for .usda, whose text writer holds more.
+BAKE_BYTES_PER_POINT_FRAME = 144
+
+
+def memory_budget_from_env() -> int:
+    value = os.environ.get("MARIONETTE_MEMORY_BUDGET")
+    return int(value) if value and value.isdigit() else DEFAULT_MEMORY_BUDGET
+
+
+def size(n: int) -> str:
+    """A byte count for people: `2 GiB`, `1005.83 GiB`, `97.66 KiB`, `512 bytes`."""
+    for unit, scale in (("TiB", 1024**4), ("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if abs(n) >= scale:
+            return f"{n / scale:.2f}".rstrip("0").rstrip(".") + f" {unit}"
+    return f"{n} bytes"
+
+
+# -- frames -------------------------------------------------------------------------------------
+def motion_end(clip: Motion) -> float:
+    """The scene frame a play, walk or take ends on: its start plus its length at its rate."""
+    return clip.start + clip.length / clip.rate
+
+
+def frame_span(frames: tuple[int, int] | None, clips: Iterable[Motion]) -> tuple[int, int]:
+    """The scene's frames: `frames A..B` if it says so, else 0 to the end of its longest play."""
+    if frames is not None:
+        return frames
+    return 0, math.ceil(max((motion_end(c) for c in clips), default=0.0))
+
+
+def frame_count(frames: tuple[int, int]) -> int:
+    return frames[1] - frames[0] + 1
+
+
+# -- joints and the runtime arrays ---------------------------------------------------------------
+def joint_count(body: Body) -> int:
+    """Segments plus one end joint per leaf (SPEC section 6)."""
+    parents = {s.parent for s in body.segments}
+    return len(body.segments) + sum(1 for i in range(len(body.segments)) if i not in parents)
+
+
+def runtime_bytes(frames: int, bodies: Iterable[Body]) -> int:
+    """Frames x joints x BYTES_PER_JOINT_FRAME: the arrays the runtime poses every frame in."""
+    return frames * sum(joint_count(b) for b in bodies) * BYTES_PER_JOINT_FRAME
+
+
+def scene_bytes(scene: Scene) -> int:
+    return runtime_bytes(scene.frame_count, (f.body for f in scene.figures))
+
+
+# -- clouds --------------------------------------------------------------------------------------
+def cloud_points(points: Iterable[int]) -> int:
+    """Points over all of a scene's figures: every figure's cloud is sampled and written, drawn or not."""
+    return sum(points)
+
+
+def bake_points(scene: Scene) -> int:
+    """An upper bound on the points `--bake` poses at each frame: every cloud, and two ends per segment."""
+    return sum(f.styles.cloud.points + 2 * len(f.body.segments) for f in scene.figures)
+
+
+def bake_bytes(scene: Scene) -> int:
+    """What `--bake` needs for the per-frame points of the scene's clouds and sticks."""
+    return bake_points(scene) * scene.frame_count * BAKE_BYTES_PER_POINT_FRAME
+
+
+# -- joint paths ---------------------------------------------------------------------------------
+def path_chars(body: Body) -> int:
+    """Characters of a body's USD joint paths (`root/spine/neck`, and `.../hand_end` at each leaf),
+    summed in one pass over the segments, whose parents come first: no path is built."""
+    length: list[int] = []
+    leaf = [True] * len(body.segments)
+    for seg in body.segments:
+        own = len(seg.name) + (length[seg.parent] + 1 if seg.parent >= 0 else 0)
+        length.append(own)
+        if seg.parent >= 0:
+            leaf[seg.parent] = False
+    return sum(length) + sum(n + 1 + len(s.name) + 4 for n, s, is_leaf in
+                             zip(length, body.segments, leaf, strict=True) if is_leaf)
+
+
+def path_bytes(bodies: Iterable[Body]) -> int:
+    return sum(path_chars(b) for b in bodies) * BYTES_PER_PATH_CHAR

@@ -1,0 +1,183 @@
+"""Budgets checked before the work, from declared sizes alone, and costs linear in the source (issue 13).
+
+Each reproducer of the issue runs through the real `marionette` command in a child process held to
+1 GB of address space, with a generous hang guard: it must end in exit 1 with a located
+diagnostic, and write nothing. Speed itself is bench row (13a)'s business (bench/linear.py).
+"""
+
+from __future__ import annotations
+
+import re
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bench.linear import keys, poses, segments
+from marionette_lang.compiler import budget, compile_file
+from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span, render
+from marionette_lang.runtime.skeleton import skeleton
+
+LIMIT = 1024**3  # RLIMIT_AS for the child: the issue's "under 1 GB"
+GUARD = 20.0  # seconds: a hang guard, not a speed claim
+
+
+def _limit() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (LIMIT, LIMIT))
+
+
+def run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "marionette_lang", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=GUARD, preexec_fn=_limit, check=False)
+
+
+def located(err: str, code: str, name: str, line: int) -> None:
+    """`name:line:col: error[code]` with the source line and a caret under it."""
+    assert re.search(rf"^{re.escape(name)}:{line}:\d+: error\[{code}\]", err, re.M), err[:2000]
+    assert re.search(rf"^ *{line} \| .*\n *\^+", err, re.M), err[:2000]
+    assert "Traceback" not in err
+
+
+KEYS = """use std.human
+script s for human {
+  key rest then 1000000000
+  key rest
+}
+scene big {
+  figure ada : female_50 { play s from 0 }
+}
+"""
+
+TRACK = """use std.human
+script s for human {
+  key rest
+  track left_arm {
+    at 0 x 0deg
+    at 1000000000 x 10deg
+  }
+}
+scene big {
+  figure ada : female_50 { play s from 0 }
+}
+"""
+
+RATES = """use std.human
+script s for human {
+  fps 0.001fps
+  key rest then 10
+  key rest
+}
+scene big {
+  fps 100000fps
+  figure ada : female_50 { play s from 0 }
+}
+"""
+
+
+def clouds(figures: int, points: int | None) -> str:
+    style = f"  style cloud {{ points {points} }}\n" if points is not None else ""
+    return ("use std.human\nscene s {\n  frames 0..1\n" + style
+            + "".join(f"  figure f{i} : female_50 {{ }}\n" for i in range(figures)) + "}\n")
+
+
+def chain(depth: int) -> str:
+    segs = "".join(f"  segment s{i} parent {f's{i - 1}' if i else 'root'} length 1cm\n" for i in range(depth))
+    return "class chain {\n" + segs + "}\nscene s {\n  figure c : chain { }\n}\n"
+
+
+@pytest.mark.parametrize(("name", "text", "code", "line"), [
+    ("keys", KEYS, "E052", 7),  # on the play that runs longest: the scene has no `frames`
+    ("track", TRACK, "E052", 10),
+    ("rates", RATES, "E052", 9),
+    ("clouds", clouds(20, 5_000_000), "E071", 2),  # exit 0 at 5.9 GB before
+    ("figures", clouds(10_000, None), "E071", 2),  # MemoryError, exit 3 before
+    ("chain", chain(20_000), "E052", 20_004),  # 5.5 GB and a 574 MB .usdc before
+])
+def test_a_scene_over_its_budget_is_refused_before_the_work(tmp_path: Path, name: str, text: str, code: str,
+                                                            line: int) -> None:
+    (tmp_path / f"{name}.mar").write_text(text, encoding="utf-8")
+    for args in (["check", f"{name}.mar"], ["compile", f"{name}.mar", "-o", "out.usdc"]):
+        done = run(args, tmp_path)
+        assert done.returncode == 1, done.stderr[-3000:]
+        located(done.stderr, code, f"{name}.mar", line)
+    assert not (tmp_path / "out.usdc").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"{name}.mar"]
+
+
+def test_frames_a_scene_declares_are_the_frames_budgeted(tmp_path: Path) -> None:
+    """With `frames`, the budget counts those frames, however long the play: the error is on `frames`."""
+    text = KEYS.replace("scene big {\n", "scene big {\n  frames 0..99999999\n")
+    (tmp_path / "f.mar").write_text(text, encoding="utf-8")
+    done = run(["check", "f.mar"], tmp_path)
+    assert done.returncode == 1
+    located(done.stderr, "E052", "f.mar", 7)
+    assert "100000000 frames x 27 joints" in done.stderr and "shorten `frames`" in done.stderr
+
+
+def test_a_long_play_within_the_budget_is_sampled_and_checked(tmp_path: Path) -> None:
+    """Refusing early must not refuse what fits: 100,000 inbetweens are about 1 GB of arrays, under
+    the 2 GiB budget, so every frame is still sampled for its limits and the file checks."""
+    (tmp_path / "fits.mar").write_text(KEYS.replace("1000000000", "100000"), encoding="utf-8")
+    done = run(["check", "fits.mar"], tmp_path)
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize("lines", [1_000, 8_000])
+def test_a_pose_of_repeated_lines_is_reported_in_linear_time(tmp_path: Path, lines: int) -> None:
+    """Each repeat is E031; printing them no longer splits the file once per error."""
+    (tmp_path / "rep.mar").write_text("use std.human\npose p for human {\n" + "  left_arm x 10deg\n" * lines + "}\n",
+                                      encoding="utf-8")
+    done = run(["check", "rep.mar"], tmp_path)
+    assert done.returncode == 1
+    assert done.stderr.count("error[E031]") == lines - 1
+    located(done.stderr, "E031", "rep.mar", lines + 2)
+
+
+def test_a_one_megabyte_line_of_errors_prints_a_window_of_it(tmp_path: Path) -> None:
+    """55,000 errors on one 1 MB line: each shows at most 240 characters of it around its caret."""
+    n = 1_000_000 // 18
+    (tmp_path / "line.mar").write_text("use std.human\npose p for human { " + "; ".join(["left_arm x 10deg"] * n)
+                                       + " }\n", encoding="utf-8")
+    done = run(["check", "line.mar"], tmp_path)
+    assert done.returncode == 1
+    assert done.stderr.count("error[E031]") == n - 1
+    assert max(len(line) for line in done.stderr.splitlines()) < 400
+    located(done.stderr, "E031", "line.mar", 2)
+
+
+def test_the_window_keeps_the_caret_under_its_span() -> None:
+    text = "x" * 1000 + "BAD" + "y" * 1000
+    shown = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 1001, 1, 1004)), {"f.mar": text})
+    _, src, caret = shown.split("\n")
+    at = caret.index("^")
+    assert src[at:at + 3] == "BAD" and caret[at:] == "^^^"
+    assert src.startswith("   1 | ...") and src.endswith("...")
+    short = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 3, 1, 6)), {"f.mar": "a\tBAD c"})
+    assert short.split("\n")[1:] == ["   1 | a BAD c", "         ^^^"]  # a short line, as before
+
+
+@pytest.mark.parametrize("make", [poses, keys, segments])
+def test_generated_sources_at_100x_check_and_format(tmp_path: Path, make) -> None:  # type: ignore[no-untyped-def]
+    """The bench row's generators at 100x the 1x size of the examples: they check and format
+    cleanly within the guard (their growth is timed in bench row 13a)."""
+    size = {"poses": 3_000, "keys": 10_000, "segments": 10_000}[make.__name__]
+    (tmp_path / "big.mar").write_text(make(size), encoding="utf-8")
+    done = run(["check", "big.mar"], tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+    done = run(["fmt", "--check", "big.mar"], tmp_path)
+    assert done.returncode in (0, 1) and "Traceback" not in done.stderr, done.stderr[-2000:]
+
+
+def test_path_characters_are_those_of_the_skeleton(tmp_path: Path) -> None:
+    """The joint-path estimate counts exactly the characters USD is given, without building them."""
+    (tmp_path / "b.mar").write_text("use std.human\nuse std.spider\n" + chain(50), encoding="utf-8")
+    diags = Diagnostics()
+    bodies = compile_file(tmp_path / "b.mar", diags).bodies
+    assert not diags.errors, [diags.render(d) for d in diags.items]
+    for name in ("female_50", "tarantula", "chain"):
+        body = bodies.get(name)
+        assert body is not None
+        assert budget.path_chars(body) == sum(len(p) for p in skeleton(body).paths)
+        assert budget.joint_count(body) == len(skeleton(body).paths)
