@@ -7,16 +7,23 @@ for the formatter, the diff engine or the tracking commands, and `marionette --h
 list from the lines below without importing any.
 
 Exit status (`core.exits.Exit`): 0 success, 1 the input has errors, 2 wrong usage, 3 internal
-error, 130 interrupted.
+error, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
+
+SIGTERM takes Ctrl-C's path: while a command runs, it raises `Terminated`, a KeyboardInterrupt, where
+the program is, so every `finally` that removes a temporary file on Ctrl-C runs for it too, and the
+run exits 143, the status a shell shows for a process SIGTERM ended (docs/cli.md, "Outputs").
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 import traceback
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from types import ModuleType
 from typing import NamedTuple
 
@@ -54,6 +61,28 @@ LISTED = ("check", "compile", "render", "preview", "import", "export", "simulate
           "fmt", "lsp", "diff", "new")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as Ctrl-C's KeyboardInterrupt is, so that the same cleanup runs for both."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises `Terminated` meanwhile. Signals reach only the main thread, so elsewhere (a
+    caller's worker thread) this does nothing; the handler before is put back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
+
+
 def command_module(name: str) -> ModuleType:
     """The module of command `name` (imported now, if it was not)."""
     return importlib.import_module(f"marionette_lang.commands.{COMMANDS[name].module}")
@@ -89,7 +118,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     try:
-        return int(command_module(args.command).run(args))
+        with sigterm_as_interrupt():
+            return int(command_module(args.command).run(args))
+    except Terminated:
+        return Exit.TERMINATED
     except KeyboardInterrupt:
         return Exit.INTERRUPTED
     except Exception:

@@ -3,7 +3,8 @@
 The grid is the rig's fixed board of known lights (`calibrate.grid_lights`, docs/calibration.md).
 A light too many for one frame's 128 ids travels in batches: light i is id i % 128 of the frame
 whose number is i // 128 modulo the batch count, as `simulate --grid` sends it. Every pass in the
-take is averaged, then each camera is calibrated and the report printed.
+take is averaged, then each camera is calibrated and the report printed. The rig's path is checked
+before any work: not GRID_TAKE, and not read-only unless --force.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
 from marionette_lang.tracking.optics.camera import dequantize, save_rig
 from marionette_lang.tracking.wire.mtake import MtakeError, read_mtake
@@ -40,11 +42,14 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("take", type=Path, metavar="GRID_TAKE",
                         help="a .mtake of the grid (record while simulate --grid)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="rig.json")
+    force(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from marionette_lang.tracking.optics.calibrate import CalibrationError, calibrate, grid_lights  # scipy: only here
 
+    if refused([args.output], [args.take], args):
+        return Exit.INPUT_ERROR
     try:
         contents = read_mtake(args.take)
     except (OSError, MtakeError) as exc:

@@ -1,6 +1,7 @@
-"""`marionette compile FILE [-o OUT] [--scene NAME] [--clamp] [--bake]`: write USD (.usda, .usdc, .usd).
+"""`marionette compile FILE [-o OUT] [--scene NAME] [--clamp] [--bake] [--force]`: write USD (.usda, .usdc, .usd).
 
-The output path is checked before any work (E060, E061); on success one line on stderr names the
+The output path is checked before any work (E060, E061, and E069 for OUT being FILE itself, as
+`compile self.usda` would be); on success one line on stderr names the
 file written, its scene, frames and figures (docs/cli.md).
 """
 
@@ -10,10 +11,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from marionette_lang.commands.options import compile_limits, load_scene
+from marionette_lang.commands.options import compile_limits, force, load_scene
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
-from marionette_lang.core.outputs import writable_folder
+from marionette_lang.core.outputs import check_target, writable_folder
 
 NAME = "compile"
 HELP = "write USD (.usda, .usdc, .usd)"
@@ -27,6 +28,7 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bake", action="store_true",
                         help="also write per-frame points for consumers without skinning (drops the skel binding)")
     compile_limits(parser)
+    force(parser)
 
 
 def output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
@@ -40,7 +42,9 @@ def output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
     if out.is_dir():
         diags.error("E061", f"cannot write `{out}`: it is a folder", None, "name a .usda, .usdc or .usd file")
         return None
-    return out if writable_folder(out, str(out), diags) else None
+    if not writable_folder(out, str(out), diags) or not check_target(out, [args.file], args.force, diags):
+        return None
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,11 +1,16 @@
 """`marionette import bvh|c3d FILE`: BVH motion to a class and a take, C3D markers to a take
-(SPEC section 9, docs/interchange.md). The module is `import_`: `import` is a keyword."""
+(SPEC section 9, docs/interchange.md). The module is `import_`: `import` is a keyword.
+
+The outputs (`OUT.mar` and its take `OUT.npz`, or the points take `OUT.npz`) are checked here
+before the import reads anything: none may be FILE (`import c3d walk.npz` would replace it), and
+none may be read-only without --force."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from marionette_lang.commands.options import Parser, bvh_conventions, source_and_output
+from marionette_lang.commands.options import Parser, bvh_conventions, force, refused, source_and_output
 
 NAME = "import"
 HELP = "BVH motion to a class and a take; C3D markers to a take"
@@ -19,9 +24,26 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     source_and_output(c3d, ".npz")
     bvh_conventions(bvh)
     c3d.add_argument("--up", choices=("z", "y"), default="z", help="the lab's up axis (default z, kept as recorded)")
+    force(bvh)
+    force(c3d)
+
+
+def outputs(args: argparse.Namespace) -> list[Path]:
+    """The files the import would write, or none when OUT itself is wrong (the import reports that)."""
+    from marionette_lang.core.diagnostics import Diagnostics
+    from marionette_lang.interchange.bvh_import import output_path
+
+    out = output_path(args.output, args.file, ".mar" if args.format == "bvh" else ".npz", Diagnostics())
+    if out is None:
+        return []
+    return [out, out.with_name(f"{out.stem}.npz")] if args.format == "bvh" else [out]
 
 
 def run(args: argparse.Namespace) -> int:
+    from marionette_lang.core.exits import Exit
+
+    if refused(outputs(args), [args.file], args):
+        return Exit.INPUT_ERROR
     if args.format == "bvh":
         from marionette_lang.interchange.bvh_import import import_bvh
 

@@ -1,5 +1,6 @@
-"""`marionette new NAME [--in PARENT]`: a project scaffold in PARENT/NAME (docs/new.md); the files
-and how they are written are scaffold's."""
+"""`marionette new NAME [--in PARENT] [--force]`: a project scaffold in PARENT/NAME (docs/new.md);
+the files and how they are written are scaffold's. An empty PARENT/NAME that is read-only is
+refused (E061) unless --force."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
 from marionette_lang.scaffold import DRIVER, ScaffoldError, create, project_name
 
@@ -26,10 +28,13 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", type=_name, metavar="NAME", help="the project's folder and name, e.g. my-show")
     parser.add_argument("--in", dest="parent", type=Path, default=Path("."), metavar="PARENT",
                         help="create PARENT/NAME instead of ./NAME (PARENT must exist)")
+    force(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     target: Path = args.parent / args.name
+    if refused([target], [], args, folders=False):  # scaffold says what is wrong with PARENT
+        return Exit.INPUT_ERROR
     try:
         files = create(target, args.name)
     except ScaffoldError as exc:

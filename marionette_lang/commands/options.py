@@ -20,6 +20,7 @@ if TYPE_CHECKING:  # the scene's types import numpy, which `marionette --help` a
     from marionette_lang.core.ir import Scene
 
 OUTSIDE_ROOT_HELP = "let `use` reach files outside the project root (docs/modules.md)"
+FORCE_HELP = "replace an output that is read-only (an input is never replaced)"
 
 
 class Parser(argparse.ArgumentParser):
@@ -65,6 +66,26 @@ def compile_limits(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-points", type=byte_count, metavar="N", default=None,
                         help=f"largest cloud a figure may have (default {max_points_from_env()})")
     allow_outside_root(parser)
+
+
+def force(parser: argparse.ArgumentParser) -> None:
+    """`--force` of every command that writes an output (docs/cli.md, "Outputs")."""
+    parser.add_argument("--force", action="store_true", help=FORCE_HELP)
+
+
+def refused(targets: list[Path], sources: list[Path], args: argparse.Namespace, folders: bool = True) -> bool:
+    """Whether an output must not be written: its folder is missing or not writable (E061; not
+    checked when not `folders`), it is an input (E069), or it is read-only without --force (E061;
+    `core.outputs.check_targets`). The diagnostics are printed; stale temporary files of the
+    outputs' killed writers are removed when all may be written."""
+    from marionette_lang.core.outputs import check_targets, writable_folder
+
+    diags = Diagnostics()
+    writable = not folders or all([writable_folder(t, str(t), diags) for t in targets])
+    if writable and check_targets(targets, sources, args.force, diags):
+        return False
+    diags.print()
+    return True
 
 
 def source_and_output(parser: argparse.ArgumentParser, suffix: str) -> None:

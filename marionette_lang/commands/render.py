@@ -1,6 +1,8 @@
 """`marionette render FILE -o 'out/frame.####.png'`: offscreen frames through OpenImageIO (docs/render.md).
 
-The work, and the checks of the options against the scene, are preview.render's.
+The work, and the checks of the options against the scene, are preview.render's; this module adds
+the check of the images it would write (`core.outputs.check_targets`: none may be FILE, none may
+be read-only without --force) before any is drawn.
 """
 
 from __future__ import annotations
@@ -8,8 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from marionette_lang.commands.options import compile_limits, load_scene
+from marionette_lang.commands.options import compile_limits, force, load_scene
 from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.exits import Exit
 
 NAME = "render"
 HELP = "offscreen frames through OpenImageIO"
@@ -28,12 +31,24 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--traces", action="store_true", help="draw joint trajectories over the frames")
     parser.add_argument("--sheet", type=int, metavar="N", help="write one contact sheet of N frames")
     compile_limits(parser)
+    force(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from marionette_lang.preview.render import RenderOptions, render
+    """What `preview.render.render` does, with the images checked between the plan and the drawing."""
+    from marionette_lang.core.outputs import check_targets
+    from marionette_lang.preview.render import RenderOptions, execute, plan
 
     diags = Diagnostics()
     scene = load_scene(args, diags)
-    return render(scene, RenderOptions(args.output, size=args.size, frames=args.frames, style=args.style,
-                                       camera=args.camera, traces=args.traces, sheet=args.sheet), diags)
+    checked = plan(scene, RenderOptions(args.output, size=args.size, frames=args.frames, style=args.style,
+                                        camera=args.camera, traces=args.traces, sheet=args.sheet), diags)
+    if checked is not None:
+        out = checked.output
+        targets = [out.path] if checked.sheet is not None else [out.for_frame(f) for f in checked.frames]
+        if not check_targets(targets, [args.file], args.force, diags):
+            checked = None
+    diags.print()
+    if checked is None:
+        return Exit.INPUT_ERROR
+    return execute(checked)

@@ -1,6 +1,8 @@
 """`marionette simulate FILE --port URL`: film a figure with the virtual rig and send the tracker
 protocol to a port; `--grid` sends the calibration grid (docs/simulate.md). The filming is
 tracking.simulator.simulate's; this module compiles the scene, opens the port and paces the frames.
+`--truth OUT.npz` is checked before any work (not FILE, not read-only unless --force) and written
+atomically.
 """
 
 from __future__ import annotations
@@ -8,6 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
 
 NAME = "simulate"
@@ -46,15 +49,25 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cycles", type=int, default=10, help="grid passes to send (default 10)")
     parser.add_argument("--fast", action="store_true", help="write everything at once, without real-time pacing")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
+    force(parser)
+
+
+def truth_path(given: Path) -> Path:
+    """Where `--truth` writes: numpy's own rule, `.npz` added to a name without it."""
+    return given if given.suffix == ".npz" else given.with_name(f"{given.name}.npz")
 
 
 def run(args: argparse.Namespace) -> int:
     """Build the stream, write the truth, then send it; 0 on success, 1 on input errors, 2 on port errors."""
     import serial
 
+    from marionette_lang.core.outputs import write_atomic
     from marionette_lang.tracking.simulator.simulate import grid_frames, simulate_frames, tracker_garment, write_paced
     from marionette_lang.tracking.wire.protocol import BAUD
 
+    truth_out = None if args.truth is None else truth_path(args.truth)
+    if truth_out is not None and refused([truth_out], [] if args.file is None else [args.file], args):
+        return Exit.INPUT_ERROR
     if args.grid:
         data, truth = grid_frames(args.rate, args.noise, args.dropout, args.seed, args.cycles)
     else:
@@ -78,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"error: {exc}")
             return Exit.INPUT_ERROR
-    if args.truth is not None:
-        truth.save(args.truth)
+    if truth_out is not None:
+        write_atomic(truth_out, truth.save)
     try:
         port = serial.serial_for_url(args.port, baudrate=BAUD)
     except (serial.SerialException, ValueError) as exc:

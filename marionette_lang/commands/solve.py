@@ -2,7 +2,8 @@
 
 FILE declares the tracker (and the class it is for); the take is run through the offline
 pipeline (tracking.pipeline) and written as an angles take (docs/takes.md) at the take's own
-rate, which any scene can then `take "take.npz"`, resampled to its fps.
+rate, which any scene can then `take "take.npz"`, resampled to its fps. OUT is checked before any
+work: not TAKE or FILE, and not read-only unless --force.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
 
 NAME = "solve"
@@ -23,6 +25,7 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
     parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
+    force(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +37,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
+        return Exit.INPUT_ERROR
+    if refused([args.output], [args.take, args.file], args):
         return Exit.INPUT_ERROR
     diags = Diagnostics()
     program = compile_path(args.file, diags, recordings=RECORDINGS)

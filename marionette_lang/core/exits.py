@@ -11,3 +11,4 @@ class Exit(IntEnum):
     USAGE = 2  # wrong usage of the command line
     INTERNAL = 3  # a bug in marionette_lang
     INTERRUPTED = 130  # Ctrl-C, as a shell reports SIGINT
+    TERMINATED = 143  # SIGTERM, as a shell reports it (cli.py: the same cleanup as Ctrl-C)

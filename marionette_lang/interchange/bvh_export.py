@@ -19,7 +19,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.core.names import did_you_mean
-from marionette_lang.core.outputs import write_text_atomic
+from marionette_lang.core.outputs import check_target, write_text_atomic
 from marionette_lang.interchange.bvh_import import UNITS, UP, output_path
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.runtime.inbetween import sample_figure
@@ -86,12 +86,16 @@ def pick_figure(scene: Scene, name: str | None, diags: Diagnostics) -> Figure | 
 
 
 def export_bvh(src: Path, load: Callable[[Diagnostics], Scene | None], output: Path | None = None, *,
-               figure: str | None = None, length_unit: str = "cm", up: str = "y", scale: float = 1.0) -> int:
+               figure: str | None = None, length_unit: str = "cm", up: str = "y", scale: float = 1.0,
+               force: bool = False) -> int:
     """`marionette export bvh`: one figure of the scene `load` compiles from `src` as OUT.bvh; 0
-    written, 1 bad input (diagnostics printed). The output is checked first, and `load` (which
-    puts its diagnostics in the bag it is given) runs only when it is good."""
+    written, 1 bad input (diagnostics printed). The output is checked first (and must not be `src`,
+    nor read-only unless `force`), and `load` (which puts its diagnostics in the bag it is given)
+    runs only when it is good."""
     diags = Diagnostics()
     out = output_path(output, src, ".bvh", diags)
+    if out is not None and not check_target(out, [src], force, diags):
+        out = None
     scene = load(diags) if out is not None else None
     picked = pick_figure(scene, figure, diags) if scene is not None else None
     diags.print()

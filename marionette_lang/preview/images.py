@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from marionette_lang.core.outputs import usual_mode
+from marionette_lang.core.outputs import temp_prefix, usual_mode
 from marionette_lang.preview.colour import srgb_to_linear
 
 
@@ -59,8 +59,9 @@ class ImageWriteError(Exception):
 def write_image(path: str | Path, rgb: np.ndarray, metadata: dict[str, object] | None = None) -> None:
     """Write (H, W, 3) uint8 sRGB pixels to `path`, in the format its extension names.
 
-    The image goes to a temporary file in the same folder first and is renamed over `path`
-    only once complete, so a failure never leaves a half-written image behind.
+    The image goes to a temporary file in the same folder first (`.NAME.PID.X.tmp.EXT`, see
+    core.outputs) and is renamed over `path` only once complete, so a failure, Ctrl-C or SIGTERM
+    never leaves a half-written image behind.
     """
     path = Path(path)
     fmt = image_format(path)
@@ -75,7 +76,7 @@ def write_image(path: str | Path, rgb: np.ndarray, metadata: dict[str, object] |
     for key, value in (metadata or {}).items():
         spec.attribute(key, value)
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=temp_prefix(path), suffix=f".tmp{path.suffix}")
     os.close(fd)
     try:
         out = oiio.ImageOutput.create(tmp)

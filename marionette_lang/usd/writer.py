@@ -16,6 +16,7 @@ import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
 
 from marionette_lang.core.ir import Camera, Figure, Scene
+from marionette_lang.core.outputs import temp_prefix
 from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.usd.arrays import FigureArrays, figure_arrays
 from marionette_lang.usd.specs import attr
@@ -135,7 +136,7 @@ def write_scene(scene: Scene, out: Path, bake: bool = False) -> None:
 
     fmt = FORMATS[out.suffix.lower()]
     arrays = scene_arrays(scene)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.{next(_counter)}.tmp.{fmt}")
+    tmp = out.with_name(f"{temp_prefix(out)}{next(_counter)}.tmp.{fmt}")
     try:
         layer = Sdf.Layer.CreateNew(str(tmp), args={"format": fmt})
         if layer is None:

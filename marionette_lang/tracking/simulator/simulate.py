@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -40,10 +40,12 @@ class Truth:
     joint_paths: tuple[str, ...] = ()
     led_ids: np.ndarray | None = None  # (N,) the protocol id each LED was sent as (None: 0..N-1)
 
-    def save(self, path: Path) -> None:
-        """The truth file (docs/simulate.md): plain arrays, names as unicode arrays."""
+    def save(self, path: Path | BinaryIO) -> None:
+        """The truth file (docs/simulate.md): plain arrays, names as unicode arrays; `path` may be
+        an open binary file (the command writes it through `core.outputs.write_atomic`)."""
         ids = np.arange(self.leds.shape[1]) if self.led_ids is None else self.led_ids
-        np.savez_compressed(Path(path), format=np.array("marionette-truth"), version=np.array(1), time=self.time,
+        target = Path(path) if isinstance(path, str | Path) else path
+        np.savez_compressed(target, format=np.array("marionette-truth"), version=np.array(1), time=self.time,
                             joints=self.joints, angles=self.angles, leds=self.leds, led_segment=self.led_segment,
                             led_group=self.led_group, led_ids=ids, visible=self.visible, codes=self.codes,
                             segments=np.array(self.segments, dtype=str),
