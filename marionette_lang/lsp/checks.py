@@ -17,6 +17,7 @@ from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.core.ir import RecordingProcessor
 from marionette_lang.lsp.positions import lines_of, span_file, span_uri, to_range
 
+MAX_PUBLISHED = 1000  # diagnostics per document: a hostile buffer's 500,000 would stall client and server alike
 SEVERITY = {"error": types.DiagnosticSeverity.Error, "warning": types.DiagnosticSeverity.Warning}
 # E130 to E132 say how to let `use` out of the project root: here that is the server's own flag.
 HINTS = {OUTSIDE_ROOT_HINT: OUTSIDE_ROOT_HINT.replace(
@@ -43,9 +44,15 @@ def to_lsp(diags: Diagnostics, path: Path, text: str, codec: PositionCodec) -> l
     """Every diagnostic, for the document at `path` whose text is `text`.
 
     One located in another file (a `use`d one) sits at the document's start, saying where it is,
-    with the real place as related information."""
+    with the real place as related information. Past `MAX_PUBLISHED`, one more counts the rest."""
     lines = lines_of(text)
-    return [_one(d, path, lines, diags, codec) for d in diags.items]
+    items = [_one(d, path, lines, diags, codec) for d in diags.items[:MAX_PUBLISHED]]
+    if len(diags.items) > MAX_PUBLISHED:
+        more = len(diags.items) - MAX_PUBLISHED
+        items.append(types.Diagnostic(range=to_range(None, lines, codec), severity=types.DiagnosticSeverity.Warning,
+                                      message=f"{more} more diagnostics not shown: `marionette check` lists them all",
+                                      source="marionette"))
+    return items
 
 
 def _one(diag: Diagnostic, path: Path, lines: list[str], diags: Diagnostics, codec: PositionCodec) -> types.Diagnostic:

@@ -12,18 +12,39 @@ from difflib import SequenceMatcher
 
 from marionette_lang.core.diagnostics import Span
 
+# difflib's matcher is quadratic (and worse on repeated lines): past this many line pairs in the
+# part between the common head and tail, that part's lines get no stale answer.
+MAX_DIFF_PAIRS = 250_000
+
 
 class LineMap:
     """1-based line numbers between an old text's lines and a new one's, for lines in blocks the two
-    share exactly; None for a line that was added, removed or changed."""
+    share exactly; None for a line that was added, removed or changed.
+
+    The lines both texts start and end with are matched first, in linear time; only the part
+    between (usually the lines being edited) goes to difflib, and only if it is small enough."""
 
     def __init__(self, old: list[str], new: list[str]) -> None:
         self._to_old: dict[int, int] = {}
         self._to_new: dict[int, int] = {}
-        for block in SequenceMatcher(None, old, new, autojunk=False).get_matching_blocks():
-            for k in range(block.size):
-                self._to_old[block.b + k + 1] = block.a + k + 1
-                self._to_new[block.a + k + 1] = block.b + k + 1
+        head = 0
+        while head < min(len(old), len(new)) and old[head] == new[head]:
+            head += 1
+        tail = 0
+        while tail < min(len(old), len(new)) - head and old[-1 - tail] == new[-1 - tail]:
+            tail += 1
+        self._match(0, 0, head)
+        self._match(len(old) - tail, len(new) - tail, tail)
+        middle_old, middle_new = old[head:len(old) - tail], new[head:len(new) - tail]
+        if len(middle_old) * len(middle_new) <= MAX_DIFF_PAIRS:
+            for block in SequenceMatcher(None, middle_old, middle_new, autojunk=False).get_matching_blocks():
+                self._match(head + block.a, head + block.b, block.size)
+
+    def _match(self, a: int, b: int, size: int) -> None:
+        """Lines a.. of the old text are lines b.. of the new one, for `size` lines (0-based)."""
+        for k in range(size):
+            self._to_old[b + k + 1] = a + k + 1
+            self._to_new[a + k + 1] = b + k + 1
 
     def to_old(self, line: int) -> int | None:
         return self._to_old.get(line)
