@@ -11,13 +11,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from marionette_lang.tracking.wire.protocol import BAUD, HINT_AFTER, VERSION, DecodeEvent, EventKind, Frame
+from marionette_lang.tracking.wire.protocol import (
+    BAUD,
+    HEADER,
+    HINT_AFTER,
+    SYNC,
+    VERSION,
+    DecodeEvent,
+    EventKind,
+    Frame,
+)
 from marionette_lang.tracking.wire.scan import (
     _BAD_CRC,
     _CUT,
     _NO_FRAMES,
     _OTHER,
     _VALID,
+    MIN_FRAME,
     FrameBatch,
     _scan,
     _unpack,
@@ -71,7 +81,25 @@ class Decoder:
 
     def close(self) -> list[Frame]:
         """The stream has ended: judge what was waiting (a frame cut off at the end is `truncated`)."""
-        return self._process(b"", final=True).frames()
+        return self.close_batch().frames()
+
+    def close_batch(self) -> FrameBatch:
+        return self._process(b"", final=True)
+
+    def holding(self) -> bool:
+        """Whether a whole, valid frame waits behind a version 1 header still arriving. Line noise
+        cannot make such a header (its length must agree with its camera and sample counts); a
+        crafted one can, and claims up to 4,124 bytes: the recorder `cut`s it when the line goes quiet."""
+        if self._need <= len(self._tail) or len(self._tail) < 2 * HEADER:  # nothing waits, or no room behind it
+            return False
+        rest = np.frombuffer(self._tail, np.uint8)[1:]
+        items = _scan(rest, True)[0]
+        return bool((items["status"] == _VALID).any())
+
+    def cut(self) -> FrameBatch:
+        """The line went quiet inside a frame: judge what waits as if the stream ended here (the frame
+        is `truncated`, what waited behind it comes out) and carry on with the next bytes."""
+        return self._process(b"", final=True)
 
     def pop_events(self) -> list[DecodeEvent]:
         events, self._events = self._events, []
@@ -83,9 +111,13 @@ class Decoder:
 
     def _process(self, data: bytes | bytearray | memoryview, final: bool) -> FrameBatch:
         self._totals["bytes"] += len(data)
-        if not final and len(self._tail) + len(data) < self._need:  # the waiting frame is still incomplete
-            self._tail += data
-            return _NO_FRAMES
+        if not final and len(self._tail) + len(data) < self._need:  # what waits is still incomplete ...
+            edge = self._tail[-1:]
+            if (at := (edge + bytes(data)).find(SYNC)) >= 0:  # ... but a frame may start in what arrived
+                self._need = min(self._need, len(self._tail) - len(edge) + at + MIN_FRAME)
+            if len(self._tail) + len(data) < self._need:
+                self._tail += data
+                return _NO_FRAMES
         b = np.frombuffer(self._tail + data if self._tail else data, np.uint8)
         items, resolved, self._need = _scan(b, final)
         batch = _unpack(b, items, self._base)

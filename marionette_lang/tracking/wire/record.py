@@ -24,7 +24,7 @@ from typing import Any, Protocol, TextIO
 import numpy as np
 import serial
 
-from marionette_lang.tracking.wire.decode import Decoder, DecodeStats, FrameBatch, decode_all
+from marionette_lang.tracking.wire.decode import Decoder, DecodeStats, FrameBatch
 from marionette_lang.tracking.wire.mtake import MtakeError, MtakeWriter
 from marionette_lang.tracking.wire.protocol import BAUD, HEADER, MAX_FRAME, SYNC, DecodeEvent, crc16, encode_frame
 
@@ -165,7 +165,7 @@ def record(port_url: str, out: Path | str, tracker_name: str = "", baud: int = B
         raise RecordError(f"cannot open the port `{port_url}`: {exc}") from None
     info = {"port": port_url, "baud": baud, "tracker": tracker_name, "start_time": time.time(), **(header or {})}
     try:
-        writer = MtakeWriter(out, info)
+        writer = MtakeWriter(out, info, sync_thread=True)  # a slow fsync must not delay the next read
     except (OSError, MtakeError) as exc:
         port.close()
         raise RecordError(f"cannot write the take `{out}`: {exc}") from None
@@ -173,10 +173,10 @@ def record(port_url: str, out: Path | str, tracker_name: str = "", baud: int = B
     reconnects = samples = unseen = 0
     hook_failed = False
 
-    def take_in(batch: FrameBatch, events: list[DecodeEvent], raw: bytes | None = None) -> None:
+    def take_in(batch: FrameBatch, events: list[DecodeEvent]) -> None:
         nonlocal samples, unseen, hook_failed
         if len(batch):
-            writer.write_frames(kept.raw(batch) if raw is None else raw)
+            writer.write_frames(kept.raw(batch))
             samples += len(batch.samples)
             unseen += int(np.count_nonzero(~batch.samples["seen"]))
         for event in events:
@@ -223,6 +223,8 @@ def record(port_url: str, out: Path | str, tracker_name: str = "", baud: int = B
                 kept.feed(chunk)
                 batch = decoder.feed_batch(chunk)
                 take_in(batch, decoder.pop_events())
+            elif decoder.holding():  # quiet, with whole frames behind a (crafted) header: they must not wait
+                take_in(decoder.cut(), decoder.pop_events())
             writer.tick()
             show.update(decoder.stats, unseen, samples, "recording")
     except KeyboardInterrupt:
@@ -230,10 +232,9 @@ def record(port_url: str, out: Path | str, tracker_name: str = "", baud: int = B
     finally:
         if port is not None:
             port.close()
-        # A frame the stream ended inside is reported as truncated. Frames that waited behind a
-        # coincidental sync word come out here as Frames, without offsets: these few are re-encoded.
-        raw = b"".join(encode_frame(f) for f in decoder.close())
-        take_in(decode_all(raw)[0], decoder.pop_events(), raw)
+        # A frame the stream ended inside is reported as truncated; frames waiting behind a version 1
+        # header still arriving come out here, stored as the bytes that arrived like every other.
+        take_in(decoder.close_batch(), decoder.pop_events())
         stats = decoder.stats
         writer.write_note("stopped", stats=stats.__dict__, reconnects=reconnects, samples=samples, unseen=unseen)
         writer.close()

@@ -25,6 +25,7 @@ from marionette_lang.tracking.wire.protocol import (
 
 # A candidate frame's status after the scan.
 _INSANE, _WAIT, _CUT, _VALID, _BAD_CRC, _OTHER = range(6)
+MIN_FRAME = 7  # the shortest frame of any version: sync word, version, length, CRC
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,7 +80,7 @@ def _classify(b: np.ndarray, starts: np.ndarray, final: bool) -> dict[str, np.nd
     bad_v1 = ((have >= 5) & ((length < HEADER + 3) | (length > MAX_FRAME))) | (
         (have >= 6) & ((cams < 1) | (cams > MAX_CAMERAS))) | (known & (counts > MAX_SAMPLES)).any(1) | (
         heads & (length != HEADER + cams + 4 * counts.sum(1) + 2))
-    sane = np.where(v1, ~bad_v1, (have < 5) | ((length >= 7) & (length <= MAX_FRAME)))
+    sane = np.where(v1, ~bad_v1, (have < 5) | ((length >= MIN_FRAME) & (length <= MAX_FRAME)))
     complete = sane & (have >= 5) & (have >= length) & (~v1 | heads)
     status = np.full(len(starts), _INSANE)
     status[sane & ~complete] = (_CUT if final else _WAIT)
@@ -101,29 +102,71 @@ def _classify(b: np.ndarray, starts: np.ndarray, final: bool) -> dict[str, np.nd
 
 
 def _scan(b: np.ndarray, final: bool) -> tuple[dict[str, np.ndarray], int, int]:
-    """The candidates that count, left to right: a valid frame hides the candidates inside it, a
-    failed one does not (the scan moves on one byte). Also how far the bytes are resolved, and how
-    long the unresolved rest must grow before a new scan can find anything."""
+    """The candidates that count, left to right; how far the bytes are resolved; and how long the
+    unresolved rest must grow before a new scan can decide anything more.
+
+    Version 1 candidates first, on their own: a valid frame hides the candidates inside it, a failed
+    one does not (the scan moves on one byte), and one still arriving stops the scan. Then the other
+    versions' candidates, which never hide or hold back a version 1 frame: a chance `fa ce 02 ...`
+    header in garbage claims up to 4,124 bytes, and the good frames arriving inside that span are
+    taken as they complete, the header counted as garbage. One that is whole and passes its CRC
+    with no version 1 frame inside is a frame of that version; one still arriving with none
+    inside yet waits, with nothing taken after it."""
     resolved = len(b) - (0 if final or not len(b) or b[-1] != SYNC[0] else 1)
     starts = np.flatnonzero((b[:-1] == SYNC[0]) & (b[1:] == SYNC[1]))
     if not len(starts):
         return _NO_ITEMS, resolved, 0
     c = _classify(b, starts, final)
-    live = np.flatnonzero(c["status"] != _INSANE)
-    cursor, keep, need = 0, [], 0
-    for k, s, st, n, cams in zip(live.tolist(), *(c[key][live].tolist() for key in ("pos", "status", "length", "cams")),
-                                 strict=True):
+    status, pos, length, cams = c["status"], c["pos"], c["length"], c["cams"]
+    v1, live = c["version"] == VERSION, c["status"] != _INSANE
+    keep, taken = [], []  # candidates that count; the version 1 frames among them
+    cursor, wait, need = 0, -1, 0
+    one = np.flatnonzero(live & v1)
+    for k, s, st, n in zip(one.tolist(), *(a[one].tolist() for a in (pos, status, length)), strict=True):
         if s < cursor:
             continue
         if st == _WAIT:  # a whole header tells how long the frame is; with half a header, one byte may
-            whole = len(b) - s >= (HEADER + cams if c["version"][k] == VERSION else 5)
-            resolved, need = s, n if whole else len(b) - s + 1
+            wait, need = k, n if len(b) - s >= HEADER + cams[k] else len(b) - s + 1
             break
         keep.append(k)
-        if st in (_VALID, _OTHER):
+        if st == _VALID:
+            taken.append(k)
             cursor = s + n
-    chosen = np.array(keep, np.int64)
-    return {key: value[chosen] for key, value in c.items()}, max(resolved, cursor), need
+    stop = int(pos[wait]) if wait >= 0 else len(b) + 1  # nothing from here on is decided yet
+    first = pos[taken]
+    ends = first + length[taken]
+    others: list[tuple[int, int]] = []  # other versions' frames taken
+    cursor = 0
+    for k in np.flatnonzero(live & ~v1).tolist():
+        s, st, n = int(pos[k]), int(status[k]), int(length[k])
+        if s >= stop:
+            break
+        i = int(np.searchsorted(first, s, side="right"))  # version 1 frames starting at or before s
+        if s < cursor or (i and s < ends[i - 1]):
+            continue  # inside a frame taken: never looked at
+        if i < len(first) and len(b) - s >= 5 and first[i] < s + n:
+            continue  # a version 1 frame taken inside its span: a chance header, garbage
+        if len(b) - s < 5:  # half a header: one byte may tell
+            need, stop = len(b) - s + 1, s
+            break
+        if s + n > stop:  # a version 1 candidate still arriving inside its span decides it
+            need, stop = stop - s + need, s
+            break
+        if st == _WAIT:  # nothing inside it yet: it waits for its end (or for a frame inside)
+            need, stop = n, s
+            break
+        keep.append(k)
+        others.append((s, s + n))
+        cursor = s + n
+    kept = np.array(sorted(keep) if others else keep, np.int64)
+    if len(kept) and others:  # a failed version 1 candidate inside another version's frame: never looked at
+        o = np.array(others, np.int64)
+        j = np.searchsorted(o[:, 0], pos[kept], side="right") - 1
+        inside = (j >= 0) & (pos[kept] > o[np.maximum(j, 0), 0]) & (pos[kept] < o[np.maximum(j, 0), 1])
+        kept = kept[~inside]
+    kept = kept[pos[kept] < stop]
+    resolved = stop if stop <= len(b) else max([resolved, *ends[-1:].tolist(), *(e for _, e in others[-1:])])
+    return {key: value[kept] for key, value in c.items()}, resolved, need
 
 
 def _unpack(b: np.ndarray, items: dict[str, np.ndarray], base: int) -> FrameBatch:
