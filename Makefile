@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 EXAMPLES := $(wildcard examples/*.mar)
 
-.PHONY: demo test bench lint architecture editors clean
+.PHONY: demo test bench lint architecture editors fuzz clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
@@ -36,6 +36,12 @@ test: $(VENV)/.installed-test
 
 bench: $(VENV)/.installed-test
 	$(BIN)/python -m bench
+
+# The fuzz harness of `make test`, longer and on new seeds; failing inputs are kept in tests/fixtures/fuzz
+# (docs/fuzzing.md). `make fuzz FUZZ_BUDGET=3600 FUZZ_SEED=7` runs an hour from seed 7.
+FUZZ_BUDGET ?= 600
+fuzz: $(VENV)/.installed-test
+	FUZZ_BUDGET=$(FUZZ_BUDGET) $(BIN)/python tests/fuzz_harness.py long
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check marionette_lang tests bench

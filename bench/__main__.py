@@ -22,7 +22,20 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from bench import bvh_import, cloud, fk, frontend, large_scene, live, pipeline, render_fps, skinning, solve
+from bench import (
+    bvh_import,
+    cloud,
+    fk,
+    frontend,
+    large_scene,
+    linear,
+    live,
+    pipeline,
+    record_disk,
+    render_fps,
+    skinning,
+    solve,
+)
 from bench.machine import describe
 from bench.timing import Row, Timing, fmt_s
 
@@ -33,6 +46,8 @@ RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": frontend.run,
                                      "3a": cloud.run, "3b": skinning.run, "3c": render_fps.run,
                                      "4a": bvh_import.run, "4b": solve.run, "5a": pipeline.run, "5b": live.run}
+ROWS["13a"] = linear.run  # issue 13: linear cost, 10x the source for check and fmt
+ROWS["13b"] = record_disk.run  # issue 13: the recorder, arrival to disk with chance headers on the line
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]
