@@ -97,9 +97,16 @@ def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
                  memory_budget: int | None = None, max_points: int | None = None,
                  allow_outside_root: bool = False,
                  recordings: Mapping[str, RecordingProcessor] | None = None) -> Program | None:
-    """`compile_file`'s Program alone: None when there are errors."""
-    return compile_file(path, diags, clamp=clamp, scene=scene, memory_budget=memory_budget, max_points=max_points,
-                        allow_outside_root=allow_outside_root, recordings=recordings).program
+    """`compile_file`'s Program alone: None when there are errors.
+
+    The stages' trees are let go inside the paused block: resuming the collector with them still
+    alive would have its first collection walk them all (a tenth of the front end's time)."""
+    from marionette_lang.compiler.collector import paused
+
+    with paused():
+        return compile_file(path, diags, clamp=clamp, scene=scene, memory_budget=memory_budget,
+                            max_points=max_points, allow_outside_root=allow_outside_root,
+                            recordings=recordings).program
 
 
 def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, clamp: bool = False,
