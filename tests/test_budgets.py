@@ -17,7 +17,7 @@ import pytest
 
 from bench.linear import keys, poses, segments
 from marionette_lang.compiler import budget, compile_file
-from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span, render
+from marionette_lang.core.diagnostics import SHOWN, Diagnostic, Diagnostics, Span, render
 from marionette_lang.runtime.skeleton import skeleton
 
 LIMIT = 1024**3  # RLIMIT_AS for the child: the "under 1 GB"
@@ -149,12 +149,12 @@ def test_a_one_megabyte_line_of_errors_prints_a_window_of_it(tmp_path: Path) -> 
 
 def test_the_window_keeps_the_caret_under_its_span() -> None:
     text = "x" * 1000 + "BAD" + "y" * 1000
-    shown = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 1001, 1, 1004)), {"f.mar": text})
+    shown = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 1001, 1, 1004)), {"f.mar": text}, shown=SHOWN)
     _, src, caret = shown.split("\n")
     at = caret.index("^")
     assert src[at:at + 3] == "BAD" and caret[at:] == "^^^"
     assert src.startswith("   1 | ...") and src.endswith("...")
-    short = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 3, 1, 6)), {"f.mar": "a\tBAD c"})
+    short = render(Diagnostic("error", "E031", "m", Span("f.mar", 1, 3, 1, 6)), {"f.mar": "a\tBAD c"}, shown=SHOWN)
     assert short.split("\n")[1:] == ["   1 | a BAD c", "         ^^^"]  # a short line, as before
 
 

@@ -9,6 +9,7 @@ and solved to angles.
 
 from __future__ import annotations
 
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -103,4 +104,10 @@ class MotionSources(SampleChecks):
     def walk(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
         from marionette_lang.compiler.walk_options import read_walk
 
-        return read_walk(self, path, part, figure, body, fps)
+        return read_walk(self, path, part, figure, body, fps, self._walks)
+
+    @cached_property
+    def _walks(self) -> dict[object, object]:
+        """Walks solved in this compile, by their options, rate and body: the same walk written
+        many times (a careless or hostile file) is simulated and solved once."""
+        return {}

@@ -24,8 +24,10 @@ OPTIONS = {
 MAX_WALK_FRAMES = 1_000_000
 
 
-def read_walk(src: SampleChecks, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
-    from marionette_lang.runtime.solve import solve
+def read_walk(src: SampleChecks, path: str, part: Tree, figure: str, body: Body, fps: float,
+              solved: dict[object, object]) -> Samples | None:
+    """A `walk { ... }` block to samples; `solved` keeps each distinct walk's solution for the compile."""
+    from marionette_lang.runtime.solve import Solution, solve
     from marionette_lang.runtime.walk import WalkParams, walk_frame_count, walk_points
     from marionette_lang.runtime.walk_map import figure_torso, missing_segments, walk_targets
 
@@ -89,11 +91,14 @@ def read_walk(src: SampleChecks, path: str, part: Tree, figure: str, body: Body,
         count = walk_frame_count(params, fps)
         if count > MAX_WALK_FRAMES:
             raise ValueError(f"the walk would last {count:,} frames, more than {MAX_WALK_FRAMES:,}")
-        points = walk_points(params, fps)
+        key = (params, float(fps), id(body))
+        if key not in solved:
+            solved[key] = solve(body, walk_targets(body, walk_points(params, fps)))
     except ValueError as exc:
         diags.error("E095", f"walk of `{figure}`: {exc}", head, "see docs/walk.md for each option's range")
         return None
-    solution = solve(body, walk_targets(body, points))
+    solution = solved[key]
+    assert isinstance(solution, Solution)
     src.length_warnings(solution.warnings, f"walk of `{figure}`", head)
     angles = src.within_limits(solution.angles, body, f"walk of `{figure}`", head, start)
     if angles is None:

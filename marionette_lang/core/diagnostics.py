@@ -75,8 +75,8 @@ class Diagnostics:
 
     def print(self, stream: TextIO | None = None) -> None:
         stream = stream or sys.stderr
-        for diag in self.items:
-            print(self.render(diag), file=stream)
+        for diag in self.items:  # a terminal gets long lines as a window around the caret
+            print(render(diag, self.sources, shown=SHOWN), file=stream)
 
 
 @lru_cache(maxsize=8)
@@ -87,24 +87,28 @@ def _lines(text: str) -> tuple[str, ...]:
     return tuple(ln.removesuffix("\r") for ln in text.split("\n"))
 
 
-SHOWN = 240  # a longer source line is shown as this much of it around the caret
+SHOWN = 240  # printed to a terminal, a longer source line is shown as this much of it around the caret
 
 
-def _window(src: str, col: int, width: int) -> tuple[str, int, int]:
-    """A line of at most SHOWN characters is shown whole; a longer one (a 1 MB line with an error
-    on each statement would print it once an error) as SHOWN of them from a little before the
+def _window(src: str, col: int, width: int, size: int) -> tuple[str, int, int]:
+    """A line of at most `size` characters is shown whole; a longer one (a 1 MB line with an error
+    on each statement would print it once an error) as `size` of them from a little before the
     span, with `...` where it was cut. Returns the text, the caret's column and its width."""
-    if len(src) <= SHOWN:
+    if len(src) <= size:
         return src, col, width
-    start = max(0, min(col - 1 - SHOWN // 4, len(src) - SHOWN))
-    end = start + SHOWN
+    start = max(0, min(col - 1 - size // 4, len(src) - size))
+    end = start + size
     shown = ("..." if start else "") + src[start:end] + ("..." if end < len(src) else "")
     at = col - start + (3 if start else 0)
     return shown, at, max(1, min(width, end - (col - 1)))
 
 
-def render(diag: Diagnostic, sources: dict[str, str]) -> str:
+def render(diag: Diagnostic, sources: dict[str, str], shown: int | None = None) -> str:
     """`path:line:col: error[E123]: message`, the source line, a caret run, a hint.
+
+    The source line is shown whole, or with `shown` as a window of that many characters around
+    the caret (what `Diagnostics.print` does: the terminal's view, where a 1 MB line with an error
+    on each statement would otherwise print a megabyte per error).
 
     A message of several lines keeps the header short: its first line is the header's, and each
     further line (one detail, such as a definition and its include chain) follows the carets,
@@ -123,7 +127,9 @@ def render(diag: Diagnostic, sources: dict[str, str]) -> str:
             if 1 <= span.line <= len(src_lines):
                 src = src_lines[span.line - 1]  # expandtabs(1) maps a tab to one space: columns stay
                 width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1
-                src, col, width = _window(src, span.col, width)
+                col = span.col
+                if shown is not None:
+                    src, col, width = _window(src, col, width, shown)
                 src = src.expandtabs(1)
                 gutter = f"{span.line:>4} | "
                 lines.append(gutter + src)
