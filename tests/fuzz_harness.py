@@ -663,6 +663,8 @@ class Rigs:
                 old = parent[at[-1]]
             except (KeyError, IndexError, TypeError):
                 continue
+            if not isinstance(parent, (list, dict)):  # an earlier edit replaced a container: its paths are gone
+                continue
             how = rng.choice(["remove", "null", "string", "bool", "empty list", "empty dict", "huge list", "nested",
                               "extreme", "extreme", "extreme", "duplicate"])
             new: Any
