@@ -58,7 +58,7 @@ def allow_outside_root(parser: argparse.ArgumentParser) -> None:
 def compile_limits(parser: argparse.ArgumentParser) -> None:
     """The options of every command that compiles a scene (check, compile, render, preview,
     export bvh), after its own; the defaults shown are the environment's."""
-    from marionette_lang.compiler import memory_budget_from_env
+    from marionette_lang.compiler.budget import memory_budget_from_env
     from marionette_lang.compiler.styles import max_points_from_env
 
     parser.add_argument("--memory-budget", type=byte_count, metavar="BYTES", default=None,

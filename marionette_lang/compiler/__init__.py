@@ -15,14 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from marionette_lang.compiler.budget import (  # noqa: F401 (the budget's names, as callers reach them)
-    BYTES_PER_JOINT_FRAME,
-    DEFAULT_MEMORY_BUDGET,
-    joint_count,
-    memory_budget_from_env,
-    scene_bytes,
-    size,
-)
+from marionette_lang.compiler.budget import memory_budget_from_env
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
 from marionette_lang.core.ir import Program, RecordingProcessor, Scene
 from marionette_lang.core.names import did_you_mean
