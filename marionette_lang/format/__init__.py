@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from itertools import zip_longest
 
-from lark import Lark, Token, Tree
+from lark import Token, Tree
 from lark.exceptions import UnexpectedInput
 
 from marionette_lang.compiler.collector import paused
@@ -20,7 +20,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.format.align import render
 from marionette_lang.format.layout import Layout
 from marionette_lang.format.model import SEP, build, tokens_and_tree
-from marionette_lang.grammar import comments, parse, parser
+from marionette_lang.grammar import comments, parse
 
 __all__ = ["FormatError", "FormatterBug", "format_source"]
 
@@ -48,15 +48,14 @@ def format_source(text: str, path: str = "<string>") -> str:
 
 def _format(text: str, path: str) -> str:
     text = text.removeprefix("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
-    lark = parser()
     try:
-        toks, tree = tokens_and_tree(lark, text)
+        toks, tree = tokens_and_tree(None, text)
     except UnexpectedInput:
         diags = Diagnostics(sources={path: text})
         parse(text, path, diags)  # the parser's own report, as `check` prints it
         raise FormatError(diags) from None
     out = format_parsed(text, toks, tree)
-    _same_meaning(text, toks, tree, out, lark)
+    _same_meaning(text, toks, tree, out)
     return out
 
 
@@ -65,9 +64,11 @@ def format_parsed(text: str, toks: list[Token], tree: Tree) -> str:
     return render(Layout(build(text, toks, tree)).file())
 
 
-def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str, lark: Lark) -> None:
+def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str) -> None:
+    if out == text:  # already formatted (as `fmt --check` mostly finds): the same text means the same
+        return
     try:
-        toks2, tree2 = tokens_and_tree(lark, out)
+        toks2, tree2 = tokens_and_tree(None, out)
     except UnexpectedInput as exc:
         raise FormatterBug(f"the formatted text does not parse: {exc}") from None
     if not _same_tree(tree2, tree) or any(a != b for a, b in zip_longest(_words(toks2), _words(toks))):

@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 
 from lark import Lark, Token, Tree
 
-from marionette_lang.grammar import Comment, comments
+from marionette_lang.grammar import Comment, comments, tree_and_tokens
 
 SEP = "_SEP"
+_PLAIN = object()
 _WORD = re.compile(r"[a-z_][a-z0-9_]*")
 
 
@@ -49,17 +50,24 @@ class Source:
     trailing: dict[int, str] = field(default_factory=dict)  # token index -> the comment ending its line
     leading: dict[int, list[Note]] = field(default_factory=dict)  # token index -> own-line comments before it
     blank: set[int] = field(default_factory=set)  # tokens with a blank line before them
+    texts: list[str] = field(init=False)  # each token's text, made once: layout asks for it often
+    keywords: set[int] = field(init=False)  # keywords and operators such as `then`, `->`, `=`
+
+    def __post_init__(self) -> None:
+        self.texts = [str(t) for t in self.tokens]
+        named = self.named
+        self.keywords = {i for i, text in enumerate(self.texts) if i not in named
+                         and (_WORD.fullmatch(text) is not None or text in ("->", "="))}
 
     def text(self, i: int) -> str:
-        return str(self.tokens[i])
+        return self.texts[i]
 
     def keyword(self, part: Node | int) -> bool:
         """A keyword or operator such as `then`, `->`, `=` (not a name the tree keeps)."""
-        return isinstance(part, int) and part not in self.named and (
-            _WORD.fullmatch(self.text(part)) is not None or self.text(part) in ("->", "="))
+        return part.__class__ is int and part in self.keywords
 
     def punct(self, part: Node | int, text: str) -> bool:
-        return isinstance(part, int) and part not in self.named and self.text(part) == text
+        return part.__class__ is int and self.texts[part] == text and part not in self.named  # type: ignore[index]
 
     def broken(self, open_: int, close: int) -> bool:
         """Whether a separator (newline, `;` or comment) lay between two tokens."""
@@ -67,11 +75,16 @@ class Source:
         return bisect_left(self.breaks, hi) > bisect_left(self.breaks, lo)
 
 
-def tokens_and_tree(lark: Lark, text: str) -> tuple[list[Token], Tree]:
-    """Parse `text`, keeping every token the lexer produced (lark's exceptions propagate)."""
-    interactive = lark.parse_interactive(text)
-    toks = list(interactive.iter_parse())
-    return toks, interactive.feed_eof()
+def tokens_and_tree(lark: Lark | None, text: str) -> tuple[list[Token], Tree]:
+    """Parse `text`, keeping every token the lexer produced (lark's exceptions propagate):
+    with the project's parser (its fast driver) when `lark` is None, else with `lark`."""
+    if lark is not None:
+        interactive = lark.parse_interactive(text)
+        toks = list(interactive.iter_parse())
+        return toks, interactive.feed_eof()
+    kept: list[Token] = []
+    tree = tree_and_tokens(text, kept)
+    return kept, tree
 
 
 def build(text: str, toks: list[Token], tree: Tree) -> Source:
@@ -100,11 +113,18 @@ def _fill(node: Node, tree: Tree, index: dict[int, int], starts: list[int], name
                 named.add(i)
                 children.append(i)
                 continue
-            meta = child.meta
-            if getattr(meta, "empty", True):
+            first = getattr(child, "_first", _PLAIN)  # the project's trees carry their end tokens
+            if first is _PLAIN:  # a plain lark tree (a formatter test's own grammar)
+                meta = child.meta
+                if getattr(meta, "empty", True):
+                    continue
+                start, end = meta.start_pos, meta.end_pos
+            elif first is None:
                 continue
-            lo = bisect_left(starts, meta.start_pos)
-            hi = bisect_right(starts, meta.end_pos - 1) - 1
+            else:
+                start, end = first.start_pos, child._last.end_pos
+            lo = bisect_left(starts, start)
+            hi = bisect_right(starts, end - 1) - 1
             if lo > hi:  # only separators
                 continue
             sub = Node(str(child.data), lo, hi, [])
@@ -124,9 +144,16 @@ def _place_comments(src: Source, text: str) -> None:
     the next token (or the end of the file, index len(tokens)). A blank line is noted on the
     token or comment it precedes."""
     line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
-    events: list[tuple[int, int | Comment]] = [(t.start_pos, i) for i, t in enumerate(src.tokens)]
-    events += [(line_starts[c.line - 1] + c.col - 1, c) for c in comments(text)]
-    events.sort(key=lambda e: e[0])
+    notes = [(line_starts[c.line - 1] + c.col - 1, c) for c in comments(text)]
+    starts = [t.start_pos for t in src.tokens]
+    events: list[tuple[int, int | Comment]] = []  # tokens and comments in source order: both lists are sorted
+    done = 0
+    for at, note in notes:
+        upto = bisect_left(starts, at, done)
+        events += zip(starts[done:upto], range(done, upto), strict=True)
+        events.append((at, note))
+        done = upto
+    events += zip(starts[done:], range(done, len(starts)), strict=True)
     previous: int | None = None  # the line where the last token or comment ended
     last_token: int | None = None  # the token seen last, if nothing came after it on its line
     pending: list[Note] = []

@@ -19,6 +19,7 @@ from lark.tree import Meta
 
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.names import did_you_mean
+from marionette_lang.grammar.drive import Driver, Unsupported
 
 GRAMMAR = Path(__file__).with_name("marionette.lark")
 
@@ -219,10 +220,42 @@ def reference_parser() -> Lark:
                 maybe_placeholders=False)
 
 
+@lru_cache(maxsize=1)
+def driver() -> Driver | None:
+    """`parser()`'s tables run as one loop (grammar/drive.py), or None should this lark
+    release hold them where `Driver` does not look (a probe parse must agree with lark's)."""
+    lark = parser()
+    try:
+        fast = Driver(lark)
+        probe = fast.parse(_PROBE)
+    except (AttributeError, TypeError, KeyError, Unsupported):
+        return None
+    return fast if probe is not None and probe == lark.parse(_PROBE) else None
+
+
+def tree_and_tokens(text: str, keep: list[Token] | None = None) -> Tree:
+    """The parse tree of `text` (lark's exceptions propagate), and with `keep` every token the
+    parser was fed. The driver runs first; lark itself parses only what the driver refused,
+    to raise the error the diagnostics are made from."""
+    fast = driver()
+    if fast is not None:
+        start = len(keep) if keep is not None else 0
+        tree = fast.parse(text, keep)
+        if tree is not None:
+            return tree
+        if keep is not None:
+            del keep[start:]
+    if keep is None:
+        return parser().parse(text)
+    interactive = parser().parse_interactive(text)
+    keep.extend(interactive.iter_parse())
+    return interactive.feed_eof()
+
+
 def bare_parse(text: str) -> Tree:
     """The project's parser with no diagnostics or comment work (bench row c's baseline is
     plainer still: `lark.Lark(grammar, parser="lalr")`, no positions)."""
-    return parser().parse(text)
+    return tree_and_tokens(text)
 
 
 def parse(text: str, path: str, diags: Diagnostics) -> ParsedFile | None:
@@ -233,7 +266,7 @@ def parse(text: str, path: str, diags: Diagnostics) -> ParsedFile | None:
     independent of each other, are all reported by the later stages.
     """
     try:
-        tree = parser().parse(text)
+        tree = tree_and_tokens(text)
     except UnexpectedInput as exc:
         _report(exc, text, path, diags)
         return None

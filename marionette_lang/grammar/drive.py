@@ -1,0 +1,160 @@
+"""One loop that lexes and parses with lark's own tables, for large files.
+
+lark's LALR parse costs some 5 to 10 µs a token in pure Python, spread over its contextual
+lexer, its line counter, its token constructor and its parser state; a file of 100,000
+segments (700,000 tokens) took 7 s to check and 14 s to format. `Driver` runs the same
+automaton in one function: the same per-state lexers (their compiled patterns, in lark's
+order, and their keyword tables), the same parse table and the same reduce callbacks, so the
+tokens and trees it makes are lark's (tests/test_drive.py compares them on every fixture).
+
+It has no error path of its own: on any token lark would reject it returns None, and the
+caller parses again with lark, whose exception carries the expected tokens and the
+interactive parser the diagnostics need. A file that does not parse pays for two parses;
+one that does pays for a fraction of one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from lark import Lark, Token
+from lark.lexer import UnlessCallback
+from lark.parsers.lalr_analysis import Shift
+
+__all__ = ["Driver", "Unsupported"]
+
+
+class Unsupported(Exception):
+    """The parser uses a lark feature `Driver` does not reproduce (or lark's internals moved)."""
+
+
+_Lexer = tuple[list[Any], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
+
+
+def _lexer_tables(lexer: Any) -> _Lexer:
+    """A state lexer's compiled patterns, keyword tables, ignored and newline types."""
+    scanner = lexer.scanner  # built on first use
+    keywords: dict[str, dict[str, str]] = {}
+    for type_, callback in lexer.callback.items():
+        if not isinstance(callback, UnlessCallback):
+            raise Unsupported(f"a lexer callback on {type_}")
+        table: dict[str, str] = {}
+        for term in callback.scanner.terminals:
+            if term.pattern.flags or term.pattern.type != "str":
+                raise Unsupported(f"keyword {term.name} has flags")
+            table[term.pattern.value] = term.name
+        keywords[type_] = table
+    return list(scanner._mres), keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+
+
+class Driver:
+    """lark's contextual lexer and LALR parser of `lark`, run as one loop."""
+
+    def __init__(self, lark: Lark) -> None:
+        if lark.options.parser != "lalr" or lark.options.lexer != "contextual" or lark.options.postlex:
+            raise Unsupported("only lalr with the contextual lexer and no postlexer")
+        if lark.options.lexer_callbacks or len(lark.options.start) != 1:
+            raise Unsupported("lexer callbacks or several start symbols")
+        frontend = lark.parser
+        contextual = frontend.lexer
+        table = frontend.parser.parser.parse_table
+        start = lark.options.start[0]
+        callbacks = frontend.parser.parser.callbacks
+        if any(isinstance(key, str) for key in callbacks):
+            raise Unsupported("token callbacks")
+        # Each action as the loop wants it: a shift's next state (an int), or a reduce's
+        # (size, callback, goal) (a tuple), so no Rule is hashed or walked per token.
+        reduces = {rule: (len(rule.expansion), callbacks[rule], rule.origin.name)
+                   for actions in table.states.values() for action, rule in actions.values() if action is not Shift}
+        self._states: dict[int, dict[str, Any]] = {
+            state: {sym: (arg if action is Shift else reduces[arg]) for sym, (action, arg) in actions.items()}
+            for state, actions in table.states.items()}
+        self._start: int = table.start_states[start]
+        self._end: int = table.end_states[start]
+        tables: dict[int, _Lexer] = {}
+        self._lexers: dict[int, _Lexer] = {}
+        for state, lexer in contextual.lexers.items():
+            key = id(lexer)
+            if key not in tables:
+                tables[key] = _lexer_tables(lexer)
+            self._lexers[state] = tables[key]
+
+    def parse(self, text: str, keep: list[Token] | None = None) -> Any:
+        """The tree lark's `parse(text)` gives, or None where lark would raise. With `keep`,
+        every token the parser was fed is appended to it (as lark's `iter_parse` yields them)."""
+        states, lexers = self._states, self._lexers
+        state = self._start
+        state_stack = [state]
+        value_stack: list[Any] = []
+        push_state, push_value = state_stack.append, value_stack.append
+        new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
+        pos, line, line_start, n = 0, 1, 0, len(text)
+        while pos < n:
+            mres, keywords, ignore, newlines = lexers[state]
+            for mre in mres:
+                m = mre.match(text, pos)
+                if m is not None:
+                    break
+            else:
+                return None
+            value = m.group(0)
+            type_ = m.lastgroup
+            end = m.end()
+            col = pos - line_start + 1
+            start_line = line
+            if type_ in newlines:
+                count = value.count("\n")
+                if count:
+                    line += count
+                    line_start = pos + value.rindex("\n") + 1
+            if type_ in ignore:
+                pos = end
+                continue
+            table = keywords.get(type_)
+            if table is not None:
+                type_ = table.get(value, type_)
+            tok = new_str(Token, value)
+            tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
+            tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
+            pos = end
+            if keep is not None:
+                keep.append(tok)
+            while True:
+                action = states[state].get(type_)
+                if action.__class__ is int:
+                    state = action
+                    push_state(state)
+                    push_value(tok)
+                    break
+                if action is None:
+                    return None
+                size, callback, goal = action
+                if size:
+                    children = value_stack[-size:]
+                    del state_stack[-size:]
+                    del value_stack[-size:]
+                else:
+                    children = []
+                push_value(callback(children))
+                state = states[state_stack[-1]][goal]
+                push_state(state)
+        return self._finish(state_stack, value_stack)
+
+    def _finish(self, state_stack: list[int], value_stack: list[Any]) -> Any:
+        """The end of input: reduce until the start symbol is accepted."""
+        states = self._states
+        while True:
+            action = states[state_stack[-1]].get("$END")
+            if action is None or action.__class__ is int:
+                return None
+            size, callback, goal = action
+            if size:
+                children = value_stack[-size:]
+                del state_stack[-size:]
+                del value_stack[-size:]
+            else:
+                children = []
+            value_stack.append(callback(children))
+            state_stack.append(states[state_stack[-1]][goal])
+            if state_stack[-1] == self._end:
+                return value_stack[-1]

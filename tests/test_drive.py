@@ -1,0 +1,103 @@
+"""The one-loop driver (grammar/drive.py) against lark's own parser: the same tokens with the
+same positions, the same trees with the same positions, and a refusal exactly where lark raises."""
+
+from __future__ import annotations
+
+import random
+from pathlib import Path
+
+import pytest
+from lark import Token, Tree
+from lark.exceptions import UnexpectedInput
+
+from marionette_lang.grammar import driver, parser, reference_parser, tree_and_tokens
+
+ROOT = Path(__file__).resolve().parent.parent
+SOURCES = sorted({*ROOT.glob("examples/*.mar"), *ROOT.glob("marionette_lang/std/*.mar"),
+                  *ROOT.glob("tests/fixtures/**/*.mar")})
+TOKEN_FIELDS = ("type", "value", "start_pos", "line", "column", "end_line", "end_column", "end_pos")
+META_FIELDS = ("empty", "line", "column", "end_line", "end_column", "start_pos", "end_pos")
+
+
+def _lark_tokens(text: str) -> tuple[list[Token], Tree]:
+    interactive = parser().parse_interactive(text)
+    toks = list(interactive.iter_parse())
+    return toks, interactive.feed_eof()
+
+
+def _assert_same(text: str) -> None:
+    mine: list[Token] = []
+    tree = driver().parse(text, mine)
+    toks, lark_tree = _lark_tokens(text)
+    assert tree is not None
+    assert [[getattr(t, f) for f in TOKEN_FIELDS] for t in mine] == [[getattr(t, f) for f in TOKEN_FIELDS]
+                                                                     for t in toks]
+    assert all(type(t) is Token for t in mine)
+    ref = reference_parser().parse(text)
+    assert tree == lark_tree == ref
+    for a, b in zip(tree.iter_subtrees(), ref.iter_subtrees(), strict=True):
+        assert [getattr(a.meta, f, None) for f in META_FIELDS] == [getattr(b.meta, f, None) for f in META_FIELDS]
+
+
+def _parses(text: str) -> bool:
+    try:
+        parser().parse(text)
+    except UnexpectedInput:
+        return False
+    return True
+
+
+def test_the_driver_is_in_use() -> None:
+    """A lark release that moved the tables would silently fall back to lark's loop: say so here."""
+    assert driver() is not None
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_same_tokens_and_trees_as_lark(path: Path) -> None:
+    text = path.read_bytes().decode("utf-8", errors="replace")
+    if not _parses(text):
+        assert driver().parse(text) is None
+        return
+    _assert_same(text)
+
+
+def test_odd_but_valid_text() -> None:
+    """Line continuations, CRs before newlines, `;`, tabs, form feeds and comments everywhere."""
+    text = ("# head\r\nclass c {\t# a class\n  segment s parent root \\\n length 1cm ; segment t parent s"
+            " length\f2cm\n\n\n}\n# tail")
+    _assert_same(text)
+
+
+def test_refuses_exactly_where_lark_raises() -> None:
+    """Mutations of every source (a character dropped, doubled or replaced): the driver gives
+    lark's tree when lark parses, None when lark raises, and `tree_and_tokens` raises lark's error."""
+    rng = random.Random(13)
+    texts = [p.read_bytes().decode("utf-8", errors="replace") for p in SOURCES]
+    checked = refused = 0
+    for _ in range(400):
+        text = rng.choice(texts)
+        if not text:
+            continue
+        i = rng.randrange(len(text))
+        choice = rng.randrange(3)
+        mutated = (text[:i] + text[i + 1:] if choice == 0 else text[:i] + text[i] + text[i:] if choice == 1
+                   else text[:i] + rng.choice("{}:;.,#\"\n x1(") + text[i + 1:])
+        ok = _parses(mutated)
+        got = driver().parse(mutated)
+        if ok:
+            assert got == parser().parse(mutated)
+        else:
+            assert got is None
+            with pytest.raises(UnexpectedInput):
+                tree_and_tokens(mutated)
+            refused += 1
+        checked += 1
+    assert checked > 350 and refused > 60
+
+
+def test_kept_tokens_are_undone_on_refusal() -> None:
+    """`tree_and_tokens(text, keep)` on a text the driver refuses keeps only lark's tokens."""
+    keep: list[Token] = []
+    with pytest.raises(UnexpectedInput):
+        tree_and_tokens("class c {\n  segment s parent root length 1cm\n  segment }\n", keep)
+    assert [str(t) for t in keep][:4] == ["class", "c", "{", "\n  "]
