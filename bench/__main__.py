@@ -28,6 +28,7 @@ from bench import (
     fk,
     frontend,
     large_scene,
+    large_sources,
     linear,
     live,
     pipeline,
@@ -48,6 +49,7 @@ ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": fr
                                      "4a": bvh_import.run, "4b": solve.run, "5a": pipeline.run, "5b": live.run}
 ROWS["13a"] = linear.run  # issue 13: linear cost, 10x the source for check and fmt
 ROWS["13b"] = record_disk.run  # issue 13: the recorder, arrival to disk with chance headers on the line
+ROWS["13c"] = large_sources.run  # issue 13: the large reproducers through the CLI, within 5 s
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]

@@ -88,3 +88,20 @@ def test_world_transforms_apply_the_placement(frames: int) -> None:
     placement[:3, 3] = [1, 2, 3]
     world = world_transforms(skel, np.tile(np.eye(4), (frames, 1, 1, 1)), placement)
     np.testing.assert_allclose(world[:, 0, :3, 3], [[1, 2, 3]] * frames)
+
+
+@pytest.mark.parametrize("joints", [65, 300, 5000])
+def test_wide_trees_compose_by_depth_exactly_as_one_by_one(joints: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A tree of many joints on few levels is composed a depth at a time (fk._levels); the
+    result is bit for bit the joint-by-joint composition, on random wide trees."""
+    from marionette_lang.runtime import fk
+
+    rng = np.random.default_rng(joints)
+    parents = np.array([-1] + [int(rng.integers(0, min(j, 4))) for j in range(1, joints)])
+    skel = Skeleton(tuple(f"j{i}" for i in range(joints)), parents, np.zeros(joints, dtype=np.int64),
+                    rng.random(joints), rng.random(joints))
+    local = fk.local_transforms(skel, rng.normal(size=(4, joints, 3)), rng.normal(size=(4, 3)))
+    assert fk._levels(parents) is not None and len(fk._levels(parents)) * 4 < joints
+    by_depth = fk.world_transforms(skel, local)
+    monkeypatch.setattr(fk, "_levels", lambda parents: None)
+    assert np.array_equal(by_depth, fk.world_transforms(skel, local))

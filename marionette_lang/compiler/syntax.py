@@ -11,6 +11,10 @@ def span(path: str, item: Tree | Token) -> Span:
     if isinstance(item, Token):
         line, col = item.line or 1, item.column or 1
         return Span(path, line, col, item.end_line or line, item.end_column or col + len(item))
+    first = getattr(item, "_first", None)  # the grammar's trees know their end tokens: no Meta made
+    if first is not None:
+        last = item._last  # type: ignore[attr-defined]
+        return Span(path, first.line, first.column, last.end_line, last.end_column)
     meta = item.meta
     if getattr(meta, "empty", True):
         return Span(path, 1, 1, 1, 2)

@@ -6,6 +6,7 @@ finds them after a successful parse, with their positions, for the formatter.
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -224,6 +225,8 @@ def reference_parser() -> Lark:
 def driver() -> Driver | None:
     """`parser()`'s tables run as one loop (grammar/drive.py), or None should this lark
     release hold them where `Driver` does not look (a probe parse must agree with lark's)."""
+    if os.environ.get("MARIONETTE_PARSER") == "lark":  # lark's own loop: bench row 13c's baseline, an escape hatch
+        return None
     lark = parser()
     try:
         fast = Driver(lark)

@@ -63,21 +63,18 @@ class Driver:
         if any(isinstance(key, str) for key in callbacks):
             raise Unsupported("token callbacks")
         # Each action as the loop wants it: a shift's next state (an int), or a reduce's
-        # (size, callback, goal) (a tuple), so no Rule is hashed or walked per token.
-        reduces = {rule: (len(rule.expansion), callbacks[rule], rule.origin.name)
+        # (size, callback, goal) (a tuple), so no Rule is hashed or walked per token; symbols as
+        # plain str (lark keys some by its Token, whose `==` runs in Python).
+        reduces = {rule: (len(rule.expansion), callbacks[rule], str(rule.origin.name))
                    for actions in table.states.values() for action, rule in actions.values() if action is not Shift}
         self._states: dict[int, dict[str, Any]] = {
-            state: {sym: (arg if action is Shift else reduces[arg]) for sym, (action, arg) in actions.items()}
+            state: {str(sym): (arg if action is Shift else reduces[arg]) for sym, (action, arg) in actions.items()}
             for state, actions in table.states.items()}
         self._start: int = table.start_states[start]
         self._end: int = table.end_states[start]
-        tables: dict[int, _Lexer] = {}
-        self._lexers: dict[int, _Lexer] = {}
-        for state, lexer in contextual.lexers.items():
-            key = id(lexer)
-            if key not in tables:
-                tables[key] = _lexer_tables(lexer)
-            self._lexers[state] = tables[key]
+        self._contextual = contextual.lexers
+        self._tables: dict[int, _Lexer] = {}
+        self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
 
     def parse(self, text: str, keep: list[Token] | None = None) -> Any:
         """The tree lark's `parse(text)` gives, or None where lark would raise. With `keep`,
@@ -90,7 +87,10 @@ class Driver:
         new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
         pos, line, line_start, n = 0, 1, 0, len(text)
         while pos < n:
-            mres, keywords, ignore, newlines = lexers[state]
+            lexer = lexers.get(state)
+            if lexer is None:
+                lexer = self._lexer(state)
+            mres, keywords, ignore, newlines = lexer
             for mre in mres:
                 m = mre.match(text, pos)
                 if m is not None:
@@ -139,6 +139,14 @@ class Driver:
                 state = states[state_stack[-1]][goal]
                 push_state(state)
         return self._finish(state_stack, value_stack)
+
+    def _lexer(self, state: int) -> _Lexer:
+        lexer = self._contextual[state]
+        tables = self._tables.get(id(lexer))
+        if tables is None:
+            tables = self._tables[id(lexer)] = _lexer_tables(lexer)
+        self._lexers[state] = tables
+        return tables
 
     def _finish(self, state_stack: list[int], value_stack: list[Any]) -> Any:
         """The end of input: reduce until the start symbol is accepted."""

@@ -2,7 +2,8 @@
 
 `L_s = T(0, 0, length(parent)) @ Rz(z) @ Ry(y) @ Rx(x)`, `L_root = T(root at) @ R`,
 `W_s = W_parent @ L_s`. The only Python loop is over joints (tens), each step a
-few array operations over all frames.
+few array operations over all frames; a wide tree (thousands of joints on few levels)
+loops over its depths instead.
 
 Layout: the transforms are (F, J, 4, 4) arrays, but `local_transforms` and
 `world_transforms` keep them in memory as (4, 4, J, F), matrix element by element with
@@ -54,6 +55,14 @@ def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | 
         rows = np.ascontiguousarray(rows)
     out = np.empty((4, 4, joints, frames))
     out[:, :, 0] = root.transpose(1, 2, 0)
+    levels = _levels(skel.parents) if joints > 64 else None
+    if levels is not None and len(levels) * 4 < joints:  # a wide tree: compose each depth's joints together
+        for kids, parents in levels:
+            out[:3, :, kids] = np.einsum("acjf,cbjf->abjf", out[:3, :3, parents], rows[:, :, kids])
+            out[:3, 3, kids] += out[:3, 3, parents]
+        out[3, :3] = 0.0
+        out[3, 3] = 1.0
+        return out.transpose(3, 2, 0, 1)
     for j, p in enumerate(skel.parents.tolist()[1:], start=1):
         # Rows 0-2 of W_parent @ L_j for every frame at once. Both are affine (row 3 is 0 0 0 1),
         # so W[a, b] = sum_c W_parent[a, c] L_j[c, b] over c < 3, plus W_parent[a, 3] when b = 3.
@@ -63,6 +72,22 @@ def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | 
     out[3, :3] = 0.0
     out[3, 3] = 1.0
     return out.transpose(3, 2, 0, 1)
+
+
+def _levels(parents: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The joints below the root grouped by depth, each group with its parents, in depth order.
+    A figure of thousands of segments on few levels then costs a few array operations, not one
+    per joint (100,000 segments on the root took 1 s one by one)."""
+    plist = parents.tolist()
+    if any(p >= j for j, p in enumerate(plist[1:], start=1)):
+        return None  # not parent-first: compose one by one
+    depth = [0] * len(plist)
+    for j in range(1, len(plist)):
+        depth[j] = depth[plist[j]] + 1
+    depths = np.asarray(depth[1:], dtype=np.int64)
+    order = np.argsort(depths, kind="stable") + 1
+    bounds = np.flatnonzero(np.diff(depths[order - 1])) + 1
+    return [(kids, parents[kids]) for kids in np.split(order, bounds)]
 
 
 def _affine(m: np.ndarray) -> bool:
