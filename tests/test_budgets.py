@@ -181,3 +181,60 @@ def test_path_characters_are_those_of_the_skeleton(tmp_path: Path) -> None:
         assert body is not None
         assert budget.path_chars(body) == sum(len(p) for p in skeleton(body).paths)
         assert budget.joint_count(body) == len(skeleton(body).paths)
+
+
+def test_clouds_count_in_the_memory_budget(tmp_path: Path) -> None:
+    """Clouds within the points cap but over the memory budget: E052 on the scene, before sampling."""
+    (tmp_path / "c.mar").write_text(clouds(4, 1_000_000), encoding="utf-8")
+    done = run(["check", "c.mar", "--memory-budget", str(512 * 1024**2)], tmp_path)
+    assert done.returncode == 1, done.stderr[-2000:]
+    located(done.stderr, "E052", "c.mar", 2)
+    assert "4,000,000 cloud points over 4 figures" in done.stderr
+    assert run(["check", "c.mar"], tmp_path).returncode == 0  # 1.04 GB: within the default 2 GiB
+
+
+def _compile(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """`marionette compile` with no address-space limit: pxr's writer maps more than 1 GB."""
+    return subprocess.run([sys.executable, "-m", "marionette_lang", "compile", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=120, check=False)
+
+
+@pytest.mark.parametrize("example", ["walk", "duet", "wave", "spider"])
+def test_the_output_estimate_bounds_the_written_file(tmp_path: Path, example: str) -> None:
+    """`budget.output_bytes` is an upper bound on what compile writes, text or binary, baked or not,
+    and not a wild one (within 6x)."""
+    from marionette_lang.compiler import compile_path
+
+    source = Path(__file__).resolve().parent.parent / "examples" / f"{example}.mar"
+    program = compile_path(source, Diagnostics())
+    assert program is not None
+    scene = program.scenes[0]
+    for suffix in (".usda", ".usdc"):
+        for bake in (False, True):
+            out = tmp_path / f"out{suffix}"
+            done = _compile([str(source), "-o", str(out), *(["--bake"] if bake else [])], tmp_path)
+            assert done.returncode == 0, done.stderr
+            written, bound = out.stat().st_size, budget.output_bytes(scene, suffix == ".usda", bake)
+            assert written <= bound <= 6 * written, (suffix, bake, written, bound)
+
+
+def test_a_full_disk_is_refused_before_the_work(tmp_path: Path) -> None:
+    """A 512 KiB tmpfs (mounted for the test: the suite runs as root, as CI does): compiling the
+    walk there is E075 with the sizes, exit 1, and nothing written, not a half-written temporary."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=512k", "tmpfs", str(disk)],
+                             capture_output=True, text=True, check=False)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.strip()}")
+    try:
+        source = Path(__file__).resolve().parent.parent / "examples" / "walk.mar"
+        done = _compile([str(source), "-o", str(disk / "walk.usda")], tmp_path)
+        assert done.returncode == 1, done.stderr
+        assert re.search(r"error\[E075\]: cannot write `.*walk\.usda`: scene `\w+` needs up to [\d.]+ MiB there, "
+                         r"and its disk has [\d.]+ KiB free", done.stderr), done.stderr
+        assert list(disk.iterdir()) == []
+        done = _compile([str(source), "-o", str(disk / "walk.usdc")], tmp_path)  # 325 KB: bound 640 KB
+        assert done.returncode == 1 and "E075" in done.stderr
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)

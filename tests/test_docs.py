@@ -82,6 +82,9 @@ NO_EXAMPLE = {
     # `marionette lsp` reports an exception raised inside the compiler as E000 rather than dying:
     # only a bug in marionette_lang produces it, and a documented example of a bug would be fixed.
     "E000": "an internal error of the compiler, reported by the language server",
+    # A disk with less free space than the file's bound: a tmpfs mounted for the purpose, which
+    # tests/test_budgets.py::test_a_full_disk_is_refused_before_the_work does as root.
+    "E075": "needs a nearly full disk; tested on a small tmpfs in tests/test_budgets.py",
 }
 
 # ```marionette inside=KIND: the text before and after the block (whole lines).

@@ -1,7 +1,8 @@
 """`marionette compile FILE [-o OUT] [--scene NAME] [--clamp] [--bake] [--force]`: write USD (.usda, .usdc, .usd).
 
 The output path is checked before any work (E060, E061, and E069 for OUT being FILE itself, as
-`compile self.usda` would be); on success one line on stderr names the
+`compile self.usda` would be), and the file's estimated size against its disk's free space
+before any frame is posed (E075); on success one line on stderr names the
 file written, its scene, frames and figures (docs/cli.md).
 """
 
@@ -12,9 +13,11 @@ import sys
 from pathlib import Path
 
 from marionette_lang.commands.options import compile_limits, force, load_scene
+from marionette_lang.compiler import budget
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
-from marionette_lang.core.outputs import check_target, writable_folder
+from marionette_lang.core.ir import Scene
+from marionette_lang.core.outputs import check_target, free_bytes, writable_folder
 
 NAME = "compile"
 HELP = "write USD (.usda, .usdc, .usd)"
@@ -47,6 +50,19 @@ def output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
     return out
 
 
+def fits_disk(scene: Scene, out: Path, bake: bool, diags: Diagnostics) -> bool:
+    """Whether the file's estimated size (compiler.budget.output_bytes, an upper bound) fits the
+    free space of its disk; E075 before any frame is posed if not."""
+    need = budget.output_bytes(scene, text=out.suffix.lower() == ".usda", bake=bake)
+    free = free_bytes(out)
+    if free is None or need <= free:
+        return True
+    diags.error("E075", f"cannot write `{out}`: scene `{scene.name}` needs up to {budget.size(need)} there, and "
+                f"its disk has {budget.size(free)} free", scene.span,
+                "free some space, write to another disk, or write .usdc (binary, about a quarter of .usda)")
+    return False
+
+
 def run(args: argparse.Namespace) -> int:
     diags = Diagnostics()
     out = output_path(args, diags)
@@ -58,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
         from marionette_lang.usd.geometry import bake_fits
 
         scene = scene if bake_fits(scene, args.memory_budget, diags) else None
+    if scene is not None and not fits_disk(scene, out, args.bake, diags):
+        scene = None
     diags.print()
     if scene is None:
         return Exit.INPUT_ERROR

@@ -3,8 +3,8 @@
 One estimate a resource, each from sizes the source declares (frames, joints, points, names), so
 a scene that would outrun memory is refused in time proportional to its text, not to its frames:
 the frames its plays span (`frames`, or the end of the longest play at the ratio of rates), the
-runtime arrays (frames x joints), the clouds (points over all figures) and the USD joint paths
-(every joint names its whole ancestry, so a deep chain costs depth squared). docs/budgets.md
+runtime arrays (frames x joints), the clouds (points over all figures), the USD joint paths
+(every joint names its whole ancestry, so a deep chain costs depth squared) and the written file. docs/budgets.md
 gives the rules; compile, render, export and the language server all compile through
 `compile_file`, so they share them, and `usd.geometry.bake_fits` adds `--bake`'s points here.
 """
@@ -29,6 +29,19 @@ BYTES_PER_PATH_CHAR = 4
 # layer (24), the saved file's copy, and the self-check's read-back. Measured peaks (100,000 points
 # x 90 frames) were about 37 bytes for .usdc and 100 for .usda, whose text writer holds more.
 BAKE_BYTES_PER_POINT_FRAME = 144
+# Peak bytes per cloud point while its prim is sampled, skinned and written (measured: about 260
+# for .usdc, 480 for .usda; the compiler does not know the format, so it counts the binary one and
+# `output_bytes` the file).
+CLOUD_BYTES_PER_POINT = 260
+# The written file, per unit, as upper bounds over the examples (.usdc; .usda is text, about four
+# times as large): a joint and time sample holds a quatf rotation, a float3 translation and a
+# half3 scale (34 bytes) with the crate's index; a joint, once, its rest and bind matrices (two
+# matrix4d) and its stick's points (100,000 flat segments wrote 375 bytes a joint); a cloud point
+# its position, width, joint indices and weights; each path character is written twice (the
+# skeleton's and the animation's joints).
+FILE_BYTES = {"joint_frame": 40, "joint": 400, "point": 48, "bake_point_frame": 24, "path_char": 2,
+              "fixed": 64 * 1024}
+TEXT_FACTOR = 4
 
 
 def memory_budget_from_env() -> int:
@@ -91,6 +104,27 @@ def bake_points(scene: Scene) -> int:
 def bake_bytes(scene: Scene) -> int:
     """What `--bake` needs for the per-frame points of the scene's clouds and sticks."""
     return bake_points(scene) * scene.frame_count * BAKE_BYTES_PER_POINT_FRAME
+
+
+def cloud_bytes(points: int) -> int:
+    """What sampling and writing `points` cloud points (over all figures) may hold at its peak."""
+    return points * CLOUD_BYTES_PER_POINT
+
+
+# -- the written file ----------------------------------------------------------------------------
+def output_bytes(scene: Scene, text: bool, bake: bool) -> int:
+    """An upper bound on the size of the USD file `compile` writes for `scene`: its joints' time
+    samples, its clouds, its joint paths, and with `bake` the per-frame points. Checked against
+    the free space of the output's disk before any work, so a full disk is refused at once and
+    not found by a half-written temporary file."""
+    joints = sum(joint_count(f.body) for f in scene.figures)
+    points = sum(f.styles.cloud.points for f in scene.figures)
+    n = (scene.frame_count * joints * FILE_BYTES["joint_frame"] + joints * FILE_BYTES["joint"]
+         + points * FILE_BYTES["point"]
+         + sum(path_chars(f.body) for f in scene.figures) * FILE_BYTES["path_char"] + FILE_BYTES["fixed"])
+    if bake:
+        n += scene.frame_count * bake_points(scene) * FILE_BYTES["bake_point_frame"]
+    return n * (TEXT_FACTOR if text else 1)
 
 
 # -- joint paths ---------------------------------------------------------------------------------

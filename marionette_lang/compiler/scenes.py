@@ -145,8 +145,8 @@ class Scenes:
 
     def _fits(self, decl: Decl, frames: tuple[int, int], figures: list[Figure], where: Span, declared: bool) -> bool:
         """The scene's budgets (compiler.budget), checked before any frame is sampled: the runtime's
-        frames x joints and the joint paths against the memory budget (E052), the clouds' points
-        over all figures against the points cap (E071). `where` is what sets the frames."""
+        frames x joints, the joint paths and the clouds against the memory budget (E052), the
+        clouds' points over all figures against the points cap (E071). `where` is what sets the frames."""
         name = decl.name
         count = budget.frame_count(frames)
         bodies = [f.body for f in figures]
@@ -175,6 +175,13 @@ class Scenes:
                              f"over the cap of {cap:,} points a scene", decl.span,
                              "every figure's cloud is sampled and written, drawn or not: lower `points` in "
                              "`style cloud`, or raise the cap with --max-points N (or MARIONETTE_MAX_POINTS)")
+            return False
+        clouds = budget.cloud_bytes(points)
+        if need + paths + clouds > self.budget and not self.styles.over_cap:
+            self.diags.error("E052", f"scene `{name}` needs about {budget.size(need + paths + clouds)} with its "
+                             f"{points:,} cloud points over {len(figures)} figures, over the memory budget of "
+                             f"{budget.size(self.budget)}", decl.span,
+                             "lower `points` in `style cloud`, shorten `frames`, or " + hint)
             return False
         return True
 

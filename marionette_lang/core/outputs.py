@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -42,6 +43,15 @@ def writable_folder(path: Path, shown: str, diags: Diagnostics) -> bool:
                     None, "pick a folder you can write to")
         return False
     return True
+
+
+def free_bytes(path: Path) -> int | None:
+    """The free space of the disk `path` would be written to (None where the system cannot say)."""
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None
 
 
 def _stat(path: Path) -> os.stat_result | None:
