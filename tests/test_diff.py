@@ -252,3 +252,27 @@ def test_allow_outside_root_as_git_driver(tmp_path: Path) -> None:
     assert run.stdout.splitlines() == ["diff --marionette a/show/wave.mar b/show/wave.mar",
                                        "script wave: key 2 retimed: frame 13 -> 15",
                                        "script wave: key 3 retimed: frame 22 -> 24"], run.stdout
+
+
+def test_git_diff_driver_on_a_file_past_the_source_cap(repo: Path) -> None:
+    """A working-tree file over the compiler's 16 MiB cap (git hands the driver its path): one
+    line saying why, read no further, where the driver read it whole; git carries on."""
+    wave = repo / "scenes" / "wave.mar"
+    wave.write_text(SCENE + "# " + "x" * (17 * 1024 * 1024) + "\n")
+    run = git(repo, "-c", f"diff.marionette.command={DRIVER}", "diff", "HEAD", "--", "scenes/wave.mar")
+    assert run.returncode == 0, run.stderr
+    assert "Traceback" not in run.stdout + run.stderr
+    assert re.search(r"marionette diff: cannot read scenes/wave\.mar: cannot read `.*wave\.mar`: it is "
+                     r"17,\d{3},\d{3} bytes, more than the limit of 16,777,216", run.stdout), run.stdout[-2000:]
+
+
+def test_git_diff_driver_on_a_side_that_is_a_device(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """git's seven arguments with the new side's temporary file a link to /dev/zero: refused in
+    one line, not read until memory runs out."""
+    (tmp_path / "old.mar").write_text(SCENE)
+    (tmp_path / "zero").symlink_to("/dev/zero")
+    code = main(["diff", "--git", "scenes/wave.mar", str(tmp_path / "old.mar"), "0" * 40, "100644",
+                 str(tmp_path / "zero"), "0" * 40, "100644"])
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "cannot read `" in out and "it is a device, not a file" in out

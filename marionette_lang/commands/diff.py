@@ -120,7 +120,11 @@ def _git_driver(args: argparse.Namespace) -> int:
             where = f"{first.span.path}:{first.span.line}: " if first and first.span else ""
             message = first.message.split("\n")[0] if first else "errors"  # the header line (E133 has details)
             print(f"marionette diff: no semantic diff ({where}{message}); text diff:")
-            old, new = sides[0].text().splitlines(), sides[1].text().splitlines()
+            try:
+                old, new = sides[0].text().splitlines(), sides[1].text().splitlines()
+            except SourceError as exc:
+                print(f"marionette diff: cannot read {path}: {exc}")
+                return SAME
             for line in difflib.unified_diff(old, new, f"a/{path}", f"b/{new_path}", lineterm=""):
                 print(line)
             return SAME

@@ -20,8 +20,9 @@ from pathlib import Path
 
 from lark import Token
 
-from marionette_lang.compiler.source import display
+from marionette_lang.compiler.source import MAX_FILE_BYTES, display
 from marionette_lang.core.diagnostics import Diagnostics
+from marionette_lang.core.inputs import InputError, read_bounded
 
 NULL = "/dev/null"
 PATH_ITEMS = ("use", "take", "calibration")  # the statements that name a file relative to their own
@@ -40,7 +41,16 @@ class Side:
     prefix: str = ""  # what the folder's path becomes in other paths under it (`HEAD:`)
 
     def text(self) -> str:
-        return "" if self.path is None else self.path.read_bytes().decode("utf-8", errors="replace")
+        return "" if self.path is None else _read(self.path).decode("utf-8", errors="replace")
+
+
+def _read(path: Path) -> bytes:
+    """A side's file, read as the compiler reads a source (a regular file within its size cap:
+    git hands the driver a path, which may be anything); SourceError if it is not one."""
+    try:
+        return read_bounded(path, MAX_FILE_BYTES)
+    except InputError as exc:
+        raise SourceError(f"cannot read `{path}`: {exc}") from None
 
 
 def git(args: list[str], cwd: Path | None = None) -> bytes:
@@ -103,9 +113,9 @@ def from_git_driver(path: str, file: str, which: str, stack: ExitStack) -> Side:
 
     def fetch(dep: str) -> bytes | None:
         source = top / dep
-        return source.read_bytes() if source.is_file() else None
+        return _read(source) if source.is_file() else None
 
-    return materialise(path, Path(file).read_bytes(), fetch, stack, "",
+    return materialise(path, _read(Path(file)), fetch, stack, "",
                        lambda p: f"{which}/{p}" if p == path else f"{p} (working tree)")
 
 
