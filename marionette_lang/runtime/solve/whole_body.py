@@ -39,6 +39,7 @@ HEAD_ITERATIONS = 40  # ... for the first frame of each run, from the first fram
 ITERATIONS = 12  # ... for every other frame, from the frame before
 TOLERANCE = 1e-4  # a frame is done when a step lowers its cost by less than this fraction
 STEP = 1e-7  # ... or when its step is smaller than this (radians, metres)
+REPAIR, FLOOR = 1.5, 5e-4  # a frame fitting worse than REPAIR x the median frame RMS plus FLOOR (m) is solved again
 SWEEPS = 4  # smoothing passes over the whole take
 BLOCK = 256  # frames per LM batch in the smoothing passes: bounds the Jacobians' memory
 
@@ -146,7 +147,42 @@ def _sequence(problem: _Problem, start: np.ndarray) -> np.ndarray:
         idx = idx[idx < count]
         if len(idx):
             q[idx] = _descend(problem, idx, q[idx - 1], q[idx - 1], HOLD, ITERATIONS)
+    return _repair(problem, q)
+
+
+def _repair(problem: _Problem, q: np.ndarray) -> np.ndarray:
+    """Runs of frames that fit much worse than the take's median, solved again backwards from the
+    frame after each run, every run side by side; a frame keeps whichever fit is closer.
+
+    Tracking forward from a singular pose (an elbow straight at its limit, whose twist nothing then
+    shows) can leave a chain in a wrong basin until it is next singular; the frames after the run, in
+    the right basin, lead the backward pass into it."""
+    count = len(q)
+    misfit = _misfit(problem, np.arange(count), q)
+    seen = problem.seen.sum(axis=1)
+    rms = np.sqrt(misfit / np.maximum(seen, 1))
+    bad = (rms > REPAIR * float(np.median(rms[seen > 0])) + FLOOR) if (seen > 0).any() else np.zeros(count, bool)
+    edges = np.flatnonzero(np.diff(np.r_[0, bad.astype(np.int8), 0]))
+    starts, ends = edges[::2], edges[1::2]  # runs [start, end)
+    keep = ends < count  # a run that reaches the last frame has no frame after it to start from
+    starts, ends = starts[keep], ends[keep]
+    for k in range(1, int((ends - starts).max(initial=0)) + 1):
+        idx = (ends - k)[ends - k >= starts]
+        if not len(idx):
+            break
+        trial = _descend(problem, idx, q[idx + 1], q[idx + 1], HOLD, HEAD_ITERATIONS)
+        better = _misfit(problem, idx, trial) < misfit[idx]
+        q[idx[better]] = trial[better]
+        misfit[idx[better]] = _misfit(problem, idx[better], trial[better])
     return q
+
+
+def _misfit(problem: _Problem, idx: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """(B,) the weighted squared distance of the seen markers from where `q` puts them."""
+    mk = problem.markers
+    rot, origin, _ = frames(problem.model, q)
+    r = problem.weight[idx][..., None] * (positions(rot, origin, mk.segments, mk.offsets) - problem.observed[idx])
+    return (r * r).sum(axis=(1, 2))
 
 
 def _smooth(problem: _Problem, q: np.ndarray, weight: float) -> np.ndarray:
