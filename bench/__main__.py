@@ -35,6 +35,7 @@ from bench import (
     render_fps,
     skinning,
     solve,
+    whole_body,
 )
 from bench.machine import describe
 from bench.timing import Row, Timing, fmt_s
@@ -48,6 +49,7 @@ ROWS: dict[str, Callable[[], Row]] = {"a": large_scene.run, "b": fk.run, "c": fr
                                      "4a": bvh_import.run, "4b": solve.run, "5a": pipeline.run, "5b": live.run}
 ROWS["13a"] = linear.run  # issue 13: linear cost, 10x the source for check and fmt
 ROWS["13b"] = record_disk.run  # issue 13: the recorder, arrival to disk with chance headers on the line
+ROWS["14c"] = whole_body.run  # issue 14, item 3: the whole-body marker solver against a per-frame scipy loop
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]

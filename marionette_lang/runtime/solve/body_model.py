@@ -77,9 +77,13 @@ def model(body: Body, limits: Limits | None = None) -> Model:
     locks = tuple((index[(i, s.lock.axis)], index[(i, s.lock.cond_axis)], float(s.lock.threshold))
                   for i, s in enumerate(segs)
                   if s.lock is not None and (i, s.lock.axis) in index and (i, s.lock.cond_axis) in index)
-    skel = skeleton(body)
-    joint = np.empty(len(segs), dtype=np.int64)
-    joint[skel.segment_of[skel.segment_joints]] = skel.segment_joints
+    # The segments alone (no end joints: no marker rides on one), in body order, parents first.
+    full = skeleton(body)
+    segment_joints = full.segment_joints
+    skel = Skeleton(tuple(full.paths[j] for j in segment_joints),
+                    np.array([s.parent for s in segs], dtype=np.int64), np.arange(len(segs), dtype=np.int64),
+                    full.offsets[segment_joints], full.lengths)
+    joint = np.arange(len(segs), dtype=np.int64)
     return Model(skel, joint, np.array([s.parent for s in segs], dtype=np.int64), base, seg, axis,
                  lo[seg, axis], hi[seg, axis], locks)
 

@@ -35,11 +35,12 @@ from marionette_lang.runtime.solve.body_model import (
 
 HOLD = 1e-6  # m^2 per rad^2 (and per m^2): a pull toward the warm start, so what no marker sees holds still
 FIRST_ITERATIONS = 100  # LM iterations at most for the first frame, from the start pose
-HEAD_ITERATIONS = 40  # ... for the first frame of each run, from the first frame of the run before
-ITERATIONS = 12  # ... for every other frame, from the frame before
+HEAD_ITERATIONS = 24  # ... for the first frame of each run, from the first frame of the run before
+ITERATIONS = 8  # ... for every other frame, from the frame before
 TOLERANCE = 1e-4  # a frame is done when a step lowers its cost by less than this fraction
 STEP = 1e-7  # ... or when its step is smaller than this (radians, metres)
 REPAIR, FLOOR = 1.5, 5e-4  # a frame fitting worse than REPAIR x the median frame RMS plus FLOOR (m) is solved again
+RUN = 1.0  # runs of about RUN sqrt(F) frames
 SWEEPS = 4  # smoothing passes over the whole take
 BLOCK = 256  # frames per LM batch in the smoothing passes: bounds the Jacobians' memory
 
@@ -135,7 +136,7 @@ def _sequence(problem: _Problem, start: np.ndarray) -> np.ndarray:
     the first frame of each run is solved from the first of the run before, one after another, and then
     step k solves frame k of every run at once, so a take costs about 2 sqrt(F) batched solves."""
     count = len(problem.observed)
-    run = max(1, math.isqrt(count - 1) + 1)
+    run = max(1, int(RUN * math.sqrt(count)))
     heads = np.arange(0, count, run)
     q = np.empty((count, problem.model.size))
     prev = start
@@ -145,8 +146,12 @@ def _sequence(problem: _Problem, start: np.ndarray) -> np.ndarray:
     for k in range(1, run):
         idx = heads + k
         idx = idx[idx < count]
-        if len(idx):
-            q[idx] = _descend(problem, idx, q[idx - 1], q[idx - 1], HOLD, ITERATIONS)
+        if not len(idx):
+            continue
+        guess = q[idx - 1]
+        if k > 1:  # the frame before moved on at its pace: start where that carries it
+            guess = project(problem.model, 2 * guess - q[idx - 2])
+        q[idx] = _descend(problem, idx, guess, q[idx - 1], HOLD, ITERATIONS)
     return _repair(problem, q)
 
 
@@ -234,11 +239,11 @@ def _descend(problem: _Problem, idx: np.ndarray, q: np.ndarray, anchor: np.ndarr
         trial = project(m, here + step)
         t_cost, t_normal, t_grad = _linearise(problem, idx[live], trial, anchor[live], pull)
         better = t_cost < cost
-        gain = np.where(better, cost - t_cost, 0.0)
         q[live] = np.where(better[:, None], trial, here)
         normal = np.where(better[:, None, None], t_normal, normal)
         grad = np.where(better[:, None], t_grad, grad)
-        done = (better & (gain <= TOLERANCE * cost)) | (np.abs(step).max(axis=1) < STEP) | (damping > 1e10)
+        # done where the trial barely changes the cost, better or worse (at the optimum rounding decides)
+        done = (np.abs(cost - t_cost) <= TOLERANCE * cost) | (np.abs(step).max(axis=1) < STEP) | (damping > 1e10)
         cost = np.where(better, t_cost, cost)
         damping = np.where(better, np.maximum(damping / 3, 1e-9), damping * 4)
         if done.all():
