@@ -227,6 +227,19 @@ class LedGroup:
 
 
 @dataclass(frozen=True)
+class Marker:
+    """`marker lasi on center_hip at 6cm 12cm 2cm [weight W] [label "LASI"]`: a skin marker riding
+    on a segment, at an offset in that segment's frame (metres), fed by a C3D or TRC label."""
+
+    name: str
+    segment: int
+    offset: tuple[float, float, float]
+    weight: float
+    label: str  # the file's label that feeds it; matched ignoring case and a `Subject:` prefix
+    span: Span
+
+
+@dataclass(frozen=True)
 class Derived:
     """`derive center_hip = mid(left_hip, right_hip)`: a segment's distal point made from others."""
 
@@ -249,6 +262,7 @@ class Tracker:
     groups: tuple[LedGroup, ...]
     derived: tuple[Derived, ...]
     span: Span
+    markers: tuple[Marker, ...] = ()  # a marker set (issue 14), for C3D and TRC takes
 
     def bound_to(self, own: Body, body: Body) -> Tracker:
         """A tracker names segments of its class (`own`); a figure of a class extending it may order
@@ -258,7 +272,8 @@ class Tracker:
         at = [body.index(n) for n in own.names]
         return replace(self, groups=tuple(replace(g, segment=at[g.segment]) for g in self.groups),
                        derived=tuple(replace(d, segment=at[d.segment], args=tuple(at[a] for a in d.args))
-                                     for d in self.derived))
+                                     for d in self.derived),
+                       markers=tuple(replace(m, segment=at[m.segment]) for m in self.markers))
 
 
 @dataclass(frozen=True)
