@@ -56,6 +56,7 @@ FLOORS = Floors(
     },
     sideways=frozenset({
         ("tracking", "preview"),  # live_preview draws the live take in the preview window
+        ("tracking", "interchange"),  # marker takes read their points with interchange's C3D and TRC readers
         ("lsp", "format"),  # the language server's formatting is `marionette fmt`
         ("__main__", "cli"),  # `python -m marionette_lang` is the `marionette` command
     }),

@@ -49,8 +49,10 @@ class Compilation:
 def compile_file(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
                  memory_budget: int | None = None, max_points: int | None = None,
                  allow_outside_root: bool = False,
-                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Compilation:
-    """Compile a file and keep every stage's result; `scene` restricts scene checks to one scene.
+                 recordings: Mapping[str, RecordingProcessor] | None = None, scenes: bool = True) -> Compilation:
+    """Compile a file and keep every stage's result; `scene` restricts scene checks to one scene,
+    and `scenes=False` skips them all (what `solve` needs is a tracker and its class: a scene that
+    plays the very take it is about to write must not stop it).
 
     `allow_outside_root` lets `use` reach files outside the project root (docs/modules.md).
     `recordings` maps a recording's file suffix (`.mtake`) to what turns it into angles for
@@ -60,13 +62,13 @@ def compile_file(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
 
     with paused():
         return _compile(Path(path), diags, clamp, scene, memory_budget, max_points, allow_outside_root,
-                        recordings or {})
+                        recordings or {}, scenes)
 
 
 def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, scene: str | None = None,
                  memory_budget: int | None = None, max_points: int | None = None,
                  allow_outside_root: bool = False,
-                 recordings: Mapping[str, RecordingProcessor] | None = None) -> Program | None:
+                 recordings: Mapping[str, RecordingProcessor] | None = None, scenes: bool = True) -> Program | None:
     """`compile_file`'s Program alone: None when there are errors.
 
     The stages' trees are let go inside the paused block: resuming the collector with them still
@@ -76,7 +78,7 @@ def compile_path(path: str | Path, diags: Diagnostics, *, clamp: bool = False, s
     with paused():
         return compile_file(path, diags, clamp=clamp, scene=scene, memory_budget=memory_budget,
                             max_points=max_points, allow_outside_root=allow_outside_root,
-                            recordings=recordings).program
+                            recordings=recordings, scenes=scenes).program
 
 
 def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, clamp: bool = False,
@@ -102,7 +104,7 @@ def load_program(path: Path, diags: Diagnostics, *, scene: str | None = None, cl
 
 def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, memory_budget: int | None,
              max_points: int | None, allow_outside_root: bool,
-             recordings: Mapping[str, RecordingProcessor]) -> Compilation:
+             recordings: Mapping[str, RecordingProcessor], with_scenes: bool = True) -> Compilation:
     # The stages are imported here, not at the top, so that importing the package to reach
     # one module (`source` alone, as fmt does) does not load numpy and the runtime with the stages.
     from marionette_lang.compiler.bodies import Bodies
@@ -133,7 +135,7 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
     trackers = [t for t in (checker.tracker(d, table.body) for d in table.tracker.values()) if t is not None]
     root = display(files.entry)  # resolved by load, which also survives a link loop
     root_scenes = tuple(table.scene_order.get(root, ())) or tuple(table.scene)
-    wanted = list(table.scene)
+    wanted = list(table.scene) if with_scenes else []
     if scene is not None:
         if scene not in table.scene:
             diags.error("E050", f"unknown scene `{scene}`", None,

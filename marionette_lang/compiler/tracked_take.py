@@ -1,4 +1,5 @@
-"""`take "FILE.mtake" via TRACKER [offset N] [from M]`: a suit recording played on a figure (issue 5).
+"""`take "FILE.mtake" via TRACKER [offset N] [from M]`: a suit recording played on a figure (issue 5);
+`take "trial.c3d" via TRACKER` (or `.trc`): a lab's markers through the tracker's marker set (issue 14).
 
 Every `take` of a figure comes here; `.npz` takes go on to `MotionSources.take` unchanged. A
 `.mtake` is raw LED samples, so it needs the tracker that was worn: its class types the take as a
@@ -25,6 +26,7 @@ from marionette_lang.core.ir import Body, RecordingError, RecordingProcessor, Sa
 from marionette_lang.core.names import did_you_mean
 
 RECORDING = ".mtake"  # what `marionette record` writes
+MARKER_FILES = (".c3d", ".trc")  # a lab's markers: solved through a tracker's marker set (issue 14)
 
 
 class TrackedTakes:
@@ -42,27 +44,30 @@ class TrackedTakes:
         assert isinstance(tok, Token)
         label, where = str(tok)[1:-1], span(path, tok)
         via = child(part, "via")
-        if not label.endswith(RECORDING):
+        suffix = Path(label).suffix.lower()
+        markers = suffix in MARKER_FILES
+        if suffix != RECORDING and not markers:
             if via is None:
                 return self.motion.take(path, part, figure, body, fps)
-            self.diags.error("E123", f"`via` is for `{RECORDING}` recordings; `{label}` is a take already "
-                             "solved for a class", span(path, via), f"remove `via {via.children[0]}`, or take the "
-                             f"`{RECORDING}` that `marionette record` wrote")
+            self.diags.error("E123", f"`via` is for `{RECORDING}` recordings and C3D or TRC markers; `{label}` is "
+                             "a take already solved for a class", span(path, via), f"remove `via {via.children[0]}`, "
+                             f"or take the `{RECORDING}` that `marionette record` wrote")
             return None
         start, offset = self.motion.start_frame(path, part), self.motion.offset_frames(path, part)
         if via is None:
             known = sorted(n for n, d in self.table.tracker.items() if self._class_of(d.tree) in body.lineage)
-            self.diags.error("E122", f"take `{label}` is a raw suit recording: it needs the tracker that was worn",
-                             where, "add `via TRACKER` after the file name; "
+            what = ("a lab's marker file: it needs the marker set that names its points" if markers
+                    else "a raw suit recording: it needs the tracker that was worn")
+            self.diags.error("E122", f"take `{label}` is {what}", where, "add `via TRACKER` after the file name; "
                              + (f"trackers for {body.class_name}: {', '.join(known)}" if known
                                 else f"declare one with `tracker NAME for {body.class_name} {{ ... }}`"))
             return None
-        tracker = self._tracker(path, via.children[0], figure, body)
+        tracker = self._tracker(path, via.children[0], figure, body, markers)
         if tracker is None or start is None or offset is None:
             return None
-        return self._processed(path, part, label, tracker, body, start, offset, fps, where)
+        return self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where)
 
-    def _tracker(self, path: str, name_tok: Token, figure: str, body: Body) -> Tracker | None:
+    def _tracker(self, path: str, name_tok: Token, figure: str, body: Body, markers: bool) -> Tracker | None:
         name, where = str(name_tok), span(path, name_tok)
         decl = self.table.tracker.get(name)
         if decl is None:
@@ -79,7 +84,13 @@ class TrackedTakes:
                              f"{body.class_name}", where, f"take it via a tracker declared `for {body.class_name}`"
                              + (f" or for one of {', '.join(body.lineage[1:])}" if len(body.lineage) > 1 else ""))
             return None
-        if not tracker.calibration:
+        if markers and not tracker.markers:
+            self.diags.error("E127", f"tracker `{name}` declares no markers, so it cannot read a marker file",
+                             where, f"add `marker NAME on SEGMENT at X Y Z` lines to tracker `{name}` at "
+                             f"{decl.span.path}:{decl.span.line}, or take it via a marker set such as "
+                             "std.markers' `plug_in_gait`")
+            return None
+        if not markers and not tracker.calibration:
             self.diags.error("E125", f"tracker `{name}` has no `calibration`, so its recordings cannot be "
                              "triangulated", where, f"add `calibration \"rig.json\"` (the rig `marionette "
                              f"calibrate` wrote) to tracker `{name}` at {decl.span.path}:{decl.span.line}")
@@ -87,13 +98,13 @@ class TrackedTakes:
         own = self.bodies.get(tracker.class_name)
         return tracker if own is None else tracker.bound_to(own, body)
 
-    def _processed(self, path: str, part: Tree, label: str, tracker: Tracker, body: Body, start: int, offset: int,
-                   fps: float, where: Span) -> Samples | None:
+    def _processed(self, path: str, part: Tree, label: str, suffix: str, tracker: Tracker, body: Body, start: int,
+                   offset: int, fps: float, where: Span) -> Samples | None:
         """Run the recording's processor, then sync, fill and check limits as for any take."""
-        process = self.recordings.get(RECORDING)
+        process = self.recordings.get(suffix)
         if process is None:
-            self.diags.error("E126", f"take `{label}` via {tracker.name}: nothing here reads `{RECORDING}` "
-                             "recordings", where, "compile through `marionette`, or pass the compiler "
+            self.diags.error("E126", f"take `{label}` via {tracker.name}: nothing here reads `{suffix}` "
+                             "files", where, "compile through `marionette`, or pass the compiler "
                              "tracking's processors (`recordings=marionette_lang.tracking.RECORDINGS`)")
             return None
         try:

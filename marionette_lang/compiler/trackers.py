@@ -3,7 +3,9 @@
 Each LED group names the segment whose distal joint it marks (the thesis's pairing of joints and
 segments); a derived point is a segment's distal joint made from other points (`mid` of two).
 Everything the later pipeline relies on is checked here: units, LED ids (0..127, the protocol's,
-each in one group), segment names (with did-you-mean), and that no point is bound twice.
+each in one group), segment names (with did-you-mean), and that no point is bound twice. A
+marker set (issue 14) binds skin markers of a C3D or TRC file instead: each rides on a segment
+at an offset in its frame, and is fed by one of the file's labels (by default its own name).
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl
 from marionette_lang.compiler.syntax import span, subtrees, tokens
 from marionette_lang.core.diagnostics import Diagnostics
-from marionette_lang.core.ir import Body, Derived, LedGroup, Tracker
-from marionette_lang.core.names import did_you_mean
+from marionette_lang.core.ir import Body, Derived, LedGroup, Marker, Tracker
+from marionette_lang.core.names import did_you_mean, label_key
 
 MAX_LED = 127  # the wire protocol's 7-bit ids
 FILTERS = ("lowpass",)
@@ -68,14 +70,68 @@ class Trackers:
             if point is not None:
                 derived.append(point)
                 bound.add(point.segment)
-        if not groups and ok:
-            self.diags.error("E097", f"tracker `{decl.name}` binds no LEDs", decl.span,
-                             "add `led ID ... -> SEGMENT` lines")
+        markers = self._markers(path, [t for t in subtrees(tree) if t.data == "marker"], body)
+        ok = ok and markers is not None
+        if not groups and not markers and ok:
+            self.diags.error("E097", f"tracker `{decl.name}` binds no LEDs and no markers", decl.span,
+                             "add `led ID ... -> SEGMENT` lines for a suit, or `marker NAME on SEGMENT at X Y Z` "
+                             "lines for a C3D or TRC marker set")
             ok = False
-        if not ok:
+        if not ok or markers is None:
             return None
         return Tracker(decl.name, body.class_name, calibration, path, rate, lowpass, tuple(groups), tuple(derived),
-                       decl.span)
+                       decl.span, markers)
+
+    def _markers(self, path: str, items: list[Tree], body: Body) -> tuple[Marker, ...] | None:
+        """The marker set: each name and each file label once (labels compared as they are matched,
+        ignoring case), a segment of the class, lengths for the offset, a positive weight."""
+        out: list[Marker] = []
+        names: dict[str, int] = {}
+        labels: dict[str, str] = {}
+        ok = True
+        for item in items:
+            name_tok, seg_tok, *xyz = item.children[:5]
+            assert isinstance(name_tok, Token) and isinstance(seg_tok, Token)
+            name = str(name_tok)
+            segment = self._segment(path, seg_tok, body)
+            offset = [units.token_quantity(path, t, units.LENGTH, self.diags) for t in xyz]  # type: ignore[arg-type]
+            weight, label = 1.0, name
+            for opt in subtrees(item):
+                tok = opt.children[0]
+                assert isinstance(tok, Token)
+                if opt.data == "marker_weight":
+                    value = units.token_quantity(path, tok, units.FACTOR, self.diags)
+                    if value is not None and not value > 0:
+                        self.diags.error("E140", f"marker `{name}` has weight {value:g}", span(path, tok),
+                                         "a weight is positive: leave a marker out rather than weigh it 0")
+                        value = None
+                    weight = value if value is not None else -1.0
+                else:
+                    label = str(tok)[1:-1]
+                    if not label.strip():
+                        self.diags.error("E140", f"marker `{name}` has an empty label", span(path, tok),
+                                         "name the C3D or TRC point that feeds it, e.g. `label \"LASI\"`")
+                        weight = -1.0
+            if name in names:
+                self.diags.error("E140", f"marker `{name}` is declared twice (first on line {names[name]})",
+                                 span(path, name_tok), "give each marker one line")
+                ok = False
+                continue
+            names[name] = name_tok.line or 1
+            key = label_key(label)
+            if key in labels:
+                self.diags.error("E140", f"markers `{labels[key]}` and `{name}` are both fed by label `{label}`",
+                                 span(path, item), "a file's point feeds one marker: rename one, or give it "
+                                 "`label \"...\"` naming its own point")
+                ok = False
+                continue
+            labels[key] = name
+            if segment is None or any(v is None for v in offset) or weight < 0:
+                ok = False
+                continue
+            x, y, z = (float(v) for v in offset if v is not None)
+            out.append(Marker(name, segment, (x, y, z), weight, label, span(path, item)))
+        return tuple(out) if ok else None
 
     def _filter(self, path: str, item: Tree) -> float | None:
         kind, cutoff = item.children

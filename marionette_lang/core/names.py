@@ -31,3 +31,10 @@ def resolve_order(start: str, base_of: Callable[[str], str | None]) -> list[str]
         chain.append(b)
         n = b
     return chain[::-1]
+
+
+def label_key(label: str) -> str:
+    """How a marker's label is matched to a C3D or TRC point's: case ignored, padding stripped and
+    a Vicon-style subject prefix (`Daphnee:ASISr`) dropped, as Nexus names the same landmark
+    `LASI` whoever wears it."""
+    return label.strip().rpartition(":")[2].strip().casefold()

@@ -20,4 +20,11 @@ def process_mtake(path: Path, tracker: Tracker, body: Body) -> Recorded:
     return process_take(path, tracker, body)
 
 
-RECORDINGS: dict[str, RecordingProcessor] = {".mtake": process_mtake}
+def process_markers(path: Path, tracker: Tracker, body: Body) -> Recorded:
+    """A lab's C3D or TRC markers through the tracker's marker set (tracking.solving.markers)."""
+    from marionette_lang.tracking.solving.markers import solve_markers
+
+    return solve_markers(path, tracker, body)
+
+
+RECORDINGS: dict[str, RecordingProcessor] = {".mtake": process_mtake, ".c3d": process_markers}
