@@ -1,9 +1,10 @@
 """BVH import and export (SPEC section 9): real files through the real CLI, read back with pxr.
 
 The reference side never touches marionette_lang's BVH code: the `bvh` package (20tab's reader)
-parses each file, and this module does BVH forward kinematics itself (T(OFFSET) T(positions) R,
-R the listed rotations in order, standard right-handed, degrees), then applies SPEC section 9's
-up-axis and unit conversion. USD is evaluated by UsdSkel (SkeletonQuery world transforms).
+parses each file, and this module does BVH forward kinematics itself (T(p) R, p the OFFSET with each
+position channel replacing its axis, as Blender and bvhio read them; R the listed rotations in order,
+standard right-handed, degrees), then applies SPEC section 9's up-axis and unit conversion. USD is
+evaluated by UsdSkel (SkeletonQuery world transforms).
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ def reference(path: Path, unit: float, up: str = "y") -> Ref:
         r = np.tile(np.eye(4), (frames, 1, 1))
         for k, ch in enumerate(channels):
             if ch.endswith("position"):
-                t[:, "XYZ".index(ch[0]), 3] += values[:, column + k]
+                t[:, "XYZ".index(ch[0]), 3] = values[:, column + k]  # replaces the OFFSET, as Blender reads it
             else:
                 r = r @ _rot(ch[0], values[:, column + k])
         column += len(channels)
@@ -248,7 +249,7 @@ BAD = [  # fixture, code, line, column, a piece of the message
     ("bad_offset.bvh", "E102", 8, 12, "should be a number, not `five`"),
     ("unknown_channel.bvh", "E103", 9, 24, "unknown channel `Xrotaton`"),
     ("channel_count.bvh", "E103", 9, 12, "`CHANNELS 3` of joint `Chest` names 2 channel(s)"),
-    ("moving_position.bvh", "E104", 6, 2, "`Chest` moves along its Xposition channel (frame 1, line 20)"),
+    ("moving_position.bvh", "E104", 10, 3, "`Neck` moves along its Xposition channel (frame 1, line 25)"),
     ("frames_zero.bvh", "E105", 17, 9, "`Frames: 0`"),
     ("frame_time_zero.bvh", "E105", 18, 13, "`Frame Time: 0` is not a rate from 0.001 to 100000 fps"),
     ("frames_huge.bvh", "E106", 17, 9, "this file can hold at most 3 frames"),

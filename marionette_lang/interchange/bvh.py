@@ -137,11 +137,33 @@ class _Open:
     end_site: Vec3 | None = None
 
 
+def newlines(data: bytes) -> bytes:
+    """Every line break a newline, offsets kept: a lone CR (old Mac files) becomes LF, a UTF-8 byte
+    order mark three spaces (so columns keep their bytes)."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = b"   " + data[3:]
+    if data.count(b"\r") != data.count(b"\r\n"):
+        data = re.sub(rb"\r(?!\n)", b"\n", data)
+    return data
+
+
+def decode(data: bytes) -> str:
+    """The text as the parser reads it, for showing the lines of diagnostics."""
+    return _decode(newlines(data))[0]
+
+
+def _decode(data: bytes) -> tuple[str, str]:
+    """The text and its encoding: UTF-8, or Latin-1 (one character per byte) when it is not valid UTF-8."""
+    try:
+        return data.decode("utf-8"), "utf-8"
+    except UnicodeDecodeError:
+        return data.decode("latin-1"), "latin-1"
+
+
 def parse_bvh(data: bytes, path: str) -> Bvh:
     """Parse a whole BVH file; raises BvhError with located diagnostics."""
-    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte order mark: blanked, so columns keep their bytes
-        data = b"   " + data[3:]
-    text = data.decode("latin-1")  # one char per byte, so text offsets are byte offsets
+    data = newlines(data)
+    text, encoding = _decode(data)
     r = _Reader(text, path)
     r.expect("HIERARCHY", "a BVH file starts with HIERARCHY")
     joints = _hierarchy(r)
@@ -164,6 +186,7 @@ def parse_bvh(data: bytes, path: str) -> Bvh:
                       time_tok, "the frame time is seconds per frame, such as 0.0333333 for 30 fps")
     start = text.find("\n", time_tok.end)
     start = len(text) if start < 0 else start + 1
+    start = len(text[:start].encode(encoding))  # where the motion block starts in the bytes
     after = r.peek()
     if after is not None and after.line == time_tok.line:
         raise r.error("E101", f"unexpected `{after.text}` after the frame time", after,

@@ -15,25 +15,27 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from anyascii import anyascii
 
-from marionette_lang.core.diagnostics import Diagnostic, Diagnostics, Span
+from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
 from marionette_lang.core.inputs import InputError, path_problem, read_bounded
 from marionette_lang.core.outputs import writable_folder, write_text_atomic
 from marionette_lang.core.take import Take, save_take
-from marionette_lang.interchange.bvh import Bvh, BvhError, parse_bvh
+from marionette_lang.interchange.bvh import Bvh, BvhError, decode, parse_bvh
+from marionette_lang.interchange.bvh_tree import reach, tree
 from marionette_lang.runtime.rotations import matrix_euler
 
 UNITS = {"cm": 0.01, "m": 1.0, "mm": 0.001, "in": 0.0254}  # metres per file unit
 # World = UP[axis] @ file: with +Y up, (x, y, z) -> (x, -z, y), the standard rotation +90 deg about X.
 UP = {"y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]), "z": np.eye(3)}
 DEG = math.pi / 180.0  # as the compiler converts `deg`, so angles read back from text match exactly
-_AXIS = {"X": 0, "Y": 1, "Z": 2}
 
 
 def identifier(raw: str, fallback: str) -> str:
-    """SPEC section 9's rule: lowercase, runs outside [a-z0-9] -> `_`; a leading digit gets `_`."""
-    name = re.sub(r"[^a-z0-9]+", "_", raw.lower()) or fallback
+    """SPEC section 9's rule: lowercase, runs outside [a-z0-9] -> `_`; a leading digit gets `_`. Letters
+    outside ASCII are transliterated first (`Hüfte` -> `hufte`, `左腕` -> `zuowan`), not lost."""
+    name = re.sub(r"[^a-z0-9]+", "_", anyascii(raw).lower()) or fallback
     return f"_{name}" if name[0].isdigit() else name
 
 
@@ -86,37 +88,20 @@ def read_input(path: Path, diags: Diagnostics, limit: int = MAX_BVH_BYTES) -> by
 
 def report(diags: Diagnostics, error: BvhError, data: bytes) -> None:
     if error.diagnostics and error.diagnostics[0].span is not None:
-        diags.sources[error.diagnostics[0].span.path] = data.decode("latin-1")
+        diags.sources[error.diagnostics[0].span.path] = decode(data)
     for d in error.diagnostics:
         diags.error(d.code, d.message, d.span, d.hint)
-
-
-def rotations(channels: tuple[str, ...], values: np.ndarray) -> np.ndarray:
-    """(3, 3, F): the standard right-handed rotations of the channels, in the order listed.
-
-    Element-major (each matrix entry's frames contiguous, as runtime.fk keeps transforms), and
-    multiplying by a rotation about one axis only mixes two columns: a few operations on long
-    contiguous rows per channel, several times faster than batched 3x3 products.
-    """
-    out = np.zeros((3, 3, len(values)))
-    out[0, 0] = out[1, 1] = out[2, 2] = 1.0
-    for k, name in enumerate(channels):
-        if name.endswith("rotation"):
-            a = np.radians(values[:, k])
-            c, s = np.cos(a), np.sin(a)
-            i = _AXIS[name[0]]
-            j, n = (i + 1) % 3, (i + 2) % 3
-            cj, cn = out[:, j].copy(), out[:, n]
-            out[:, j] = cj * c + cn * s
-            out[:, n] = cn * c - cj * s
-    return out
 
 
 def angles_between(before: np.ndarray, turns: np.ndarray, after: np.ndarray) -> np.ndarray:
     """(F, 3) angles of `before @ turns[f] @ after`, continuous over frames."""
     m = np.einsum("jkf,kl->jlf", np.tensordot(before, turns, axes=(1, 0)), after)
-    angles = matrix_euler(m.transpose(2, 0, 1))
-    step = np.diff(angles, axis=0)  # np.unwrap's rule, in fewer passes: no step beyond half a turn
+    return continuous(matrix_euler(m.transpose(2, 0, 1)))
+
+
+def continuous(angles: np.ndarray) -> np.ndarray:
+    """(F, 3) angles made continuous over frames: np.unwrap's rule, in fewer passes."""
+    step = np.diff(angles, axis=0)  # no step beyond half a turn
     angles[1:] = angles[0] + np.cumsum(step - 2 * np.pi * np.round(step / (2 * np.pi)), axis=0)
     return angles
 
@@ -155,58 +140,40 @@ def _deg_text(m: np.ndarray) -> tuple[str, str, str]:
     return num(float(a[0])), num(float(a[1])), num(float(a[2]))
 
 
-def _offsets(bvh: Bvh) -> np.ndarray:
-    """(J, 3) offsets in file units, with constant position channels of non-root joints folded in."""
-    out = np.array([j.offset for j in bvh.joints], dtype=np.float64)
-    for i, joint in enumerate(bvh.joints[1:], start=1):
-        for k, ch in enumerate(joint.channels):
-            if not ch.endswith("position"):
-                continue
-            col = bvh.motion[:, joint.column + k]
-            moved = np.flatnonzero(np.abs(col - col[0]) > 1e-9 * max(1.0, abs(col[0])))
-            if moved.size:
-                f = int(moved[0])
-                line = int(bvh.frame_lines[f])
-                raise BvhError([Diagnostic(
-                    "error", "E104", f"joint `{joint.name}` moves along its {ch} channel (frame {f}, line {line}); "
-                    "a segment has a fixed length", Span(bvh.path, joint.span.line, joint.span.col,
-                                                         joint.span.end_line, joint.span.end_col),
-                    "re-export with position channels on the root only")])
-            out[i, _AXIS[ch[0]]] += col[0]
-    return out
-
-
 def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
     """The class and its take; positions are reproduced exactly by SPEC section 5's FK."""
     joints, frames, up_m = bvh.joints, len(bvh.motion), UP[up]
-    offsets = _offsets(bvh)
-    kids: list[list[int]] = [[] for _ in joints]
-    for i, j in enumerate(joints[1:], start=1):
-        kids[j.parent].append(i)
-    ends = [np.array(j.end_site) if j.end_site is not None else None for j in joints]
+    nodes = (t := tree(bvh)).nodes
+    kids: list[list[int]] = [[] for _ in nodes]
+    for n, node in enumerate(nodes):
+        if node.parent >= 0:
+            kids[node.parent].append(n)
     # A BVH root named `root` (as `export bvh` writes it) is the figure's root, which has length 0.
-    merged = identifier(joints[0].name, "joint") == "root"
-    length, rot, linked = [0.0] * len(joints), [np.eye(3)] * len(joints), [False] * len(joints)
-    for i in range(len(joints)):
-        targets = [offsets[c] for c in kids[i]] + ([ends[i]] if ends[i] is not None else [])
-        if not (i == 0 and merged) and targets and _nonzero(targets[0]) and all(
+    merged = nodes[0].joint == 0 and identifier(joints[0].name, "joint") == "root"
+    length, rot, linked = [0.0] * len(nodes), [np.eye(3)] * len(nodes), [False] * len(nodes)
+    for n, node in enumerate(nodes):  # a moving child hangs from the end of its parent, whatever that is
+        targets = [nodes[c].offset for c in kids[n] if nodes[c].path is None]
+        targets += [node.end] if node.end is not None else []
+        if not (n == 0 and merged) and targets and _nonzero(targets[0]) and all(
                 np.array_equal(t, targets[0]) for t in targets):
-            length[i], rot[i] = float(np.linalg.norm(targets[0])), align(targets[0])
+            length[n], rot[n] = float(np.linalg.norm(targets[0])), align(targets[0])
         else:  # children at different offsets (or none): length 0, links to the ones off the joint
-            linked[i] = any(_nonzero(t) for t in targets)
-    names = unique([identifier(j.name, "joint") for j in joints[merged:]], {"root"})
-    names = ["root", *names] if merged else names
+            linked[n] = any(_nonzero(t) for t in targets)
+    by_joint = unique([identifier(j.name, "joint") for j in joints[merged:]], {"root"})
+    names = [(["root", *by_joint] if merged else by_joint)[node.joint] for node in nodes]
     # Links in the order they are declared: before the child they lead to, or after their joint for an End Site.
     wanted = []
-    for i, j in enumerate(joints):
-        if i and linked[j.parent] and _nonzero(offsets[i]):
-            wanted.append(f"{names[j.parent]}_to_{names[i]}")
-        if linked[i] and ends[i] is not None and _nonzero(ends[i]):
-            wanted.append(f"{names[i]}_to_end")
+    for n, node in enumerate(nodes):
+        if node.path is not None:
+            wanted += [f"{names[node.parent]}_to_{names[n]}_1", f"{names[node.parent]}_to_{names[n]}_2"]
+        elif node.parent >= 0 and linked[node.parent] and _nonzero(node.offset):
+            wanted.append(f"{names[node.parent]}_to_{names[n]}")
+        if linked[n] and node.end is not None and _nonzero(node.end):
+            wanted.append(f"{names[n]}_to_end")
     link_names = iter(unique(wanted, set(names)))
     segs: list[Seg] = [Seg("root", -1, 0.0, _deg_text(up_m), False, joints[0].name if merged else "")]
     series = [_constant(segs[0].rest, frames)]  # per segment: (F, 3) radians
-    seg_of = [0] * len(joints)
+    seg_of = [0] * len(nodes)
 
     def link(parent: int, offset: np.ndarray) -> np.ndarray:
         a = align(offset)
@@ -214,29 +181,39 @@ def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
         series.append(_constant(segs[-1].rest, frames))
         return a
 
-    for i, joint in enumerate(joints):
-        turns = rotations(joint.channels, bvh.motion[:, joint.column: joint.column + len(joint.channels)])
-        if i == 0 and merged:
-            series[0] = angles_between(up_m, turns, np.eye(3))
+    def reach_to(parent: int, path: np.ndarray) -> np.ndarray:
+        """Two moving links from the end of node `parent` along `path`; their end's rotation (F, 3, 3)."""
+        a, first, second = reach(path @ rot[parent] - np.array([0.0, 0.0, length[parent]]))
+        for turn, under in ((first, seg_of[parent]), (second, len(segs))):
+            segs.append(Seg(next(link_names), under, a * unit, _deg_text(turn[0]), False, ""))
+            series.append(continuous(matrix_euler(turn)))
+        return np.einsum("fij,fjk->fik", first, second)
+
+    for n, node in enumerate(nodes):
+        joint = joints[node.joint]
+        if n == 0 and merged:
+            series[0] = angles_between(up_m, node.turns, np.eye(3))
+        elif node.path is not None:
+            bend = reach_to(node.parent, node.path)
+            before = np.einsum("fji,kj->fik", bend, rot[node.parent])  # bend^T A_P^T
+            seg_of[n] = len(segs)
+            segs.append(Seg(names[n], len(segs) - 1, length[n] * unit, _deg_text(before[0] @ rot[n]), False,
+                            joint.name))
+            series.append(continuous(matrix_euler(np.einsum("fij,jkf,kl->fil", before, node.turns, rot[n]))))
         else:
-            parent_seg, attach = (0, np.eye(3)) if i == 0 else (seg_of[joint.parent], rot[joint.parent])
-            if i and linked[joint.parent] and _nonzero(offsets[i]):
-                attach = link(seg_of[joint.parent], offsets[i])
+            parent_seg, attach = (0, np.eye(3)) if node.parent < 0 else (seg_of[node.parent], rot[node.parent])
+            if node.parent >= 0 and linked[node.parent] and _nonzero(node.offset):
+                attach = link(seg_of[node.parent], node.offset)
                 parent_seg = len(segs) - 1
-            seg_of[i] = len(segs)
-            segs.append(Seg(names[i], parent_seg, length[i] * unit, _deg_text(attach.T @ rot[i]), False, joint.name))
-            series.append(angles_between(attach.T, turns, rot[i]))
-        end = ends[i]
-        if linked[i] and end is not None and _nonzero(end):
-            link(seg_of[i], end)
-    translation = np.broadcast_to(offsets[0], (frames, 3)).copy()
-    for k, ch in enumerate(joints[0].channels):
-        if ch.endswith("position"):
-            translation[:, _AXIS[ch[0]]] += bvh.motion[:, joints[0].column + k]
+            seg_of[n] = len(segs)
+            segs.append(Seg(names[n], parent_seg, length[n] * unit, _deg_text(attach.T @ rot[n]), False, joint.name))
+            series.append(angles_between(attach.T, node.turns, rot[n]))
+        if linked[n] and node.end is not None and _nonzero(node.end):
+            link(seg_of[n], node.end)
     take = Take("angles", fps_value(bvh.fps), tuple(s.name for s in segs), name, np.stack(series, axis=1),
-                translation @ up_m.T * unit, source=Path(bvh.path).name,
+                t.translation @ up_m.T * unit, source=Path(bvh.path).name,
                 meta={"bvh_frame_time": repr(bvh.frame_time), "bvh_metres_per_unit": repr(unit), "bvh_up": up})
-    return Imported(name, tuple(segs), take, _stature(offsets, bvh, up_m) * unit)
+    return Imported(name, tuple(segs), take, _stature(t.rest, bvh, up_m) * unit)
 
 
 def _nonzero(v: np.ndarray) -> bool:
