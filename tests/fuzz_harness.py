@@ -45,7 +45,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "tests" / "fixtures" / "fuzz"
-KINDS = ("source", "npz", "mtake", "rig", "bvh", "c3d", "lsp")
+KINDS = ("source", "npz", "mtake", "rig", "bvh", "c3d", "trc", "lsp")
 MEMORY_LIMIT = 2 << 30  # bytes of address space per worker (and for the language server)
 TIME_LIMIT = 10.0  # seconds per input: more is a hang
 LOCATED = re.compile(r"^(?P<path>.+?):(?P<line>\d+):(?P<col>\d+): error\[E\d{3}\]: \S", re.M)
@@ -763,7 +763,7 @@ class C3d:
     parameter blocks damaged."""
 
     def __init__(self) -> None:
-        self.bases = {"written (float)": self.written(-1.0), "written (int)": self.written(0.1)}
+        self.bases = {"written (float)": self.written(-1.0), "written (int)": self.written(0.1), **ezc3d_written()}
         vicon = (ROOT / "tests" / "data" / "pyomeca" / "markers_analogs.c3d").read_bytes()
         self.bases["vicon"] = vicon
 
@@ -814,8 +814,69 @@ class C3d:
             yield self.case(rng)
 
 
+def ezc3d_written() -> dict[str, bytes]:
+    """C3D files as ezc3d writes them: one analog channel (a scalar ANALOG:SCALE and OFFSET), no points with
+    TRIAL:ACTUAL_START_FIELD of dimensions [2, 1] (as Theia3D writes it), and POINT:UNITS given per point."""
+    import tempfile
+    import warnings
+
+    import numpy as np
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import ezc3d
+
+    def make(points: int, analogs: int, units: list[str]) -> Any:
+        c = ezc3d.c3d()
+        c["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+        c["parameters"]["POINT"]["UNITS"]["value"] = units
+        c["parameters"]["POINT"]["LABELS"]["value"] = [f"M{i}" for i in range(points)]
+        xyz = np.ones((4, points, 6))
+        xyz[:3] = np.random.default_rng(points).uniform(-500, 500, (3, points, 6))
+        c["data"]["points"] = xyz
+        if analogs:
+            c["parameters"]["ANALOG"]["RATE"]["value"] = [1000.0]
+            c["parameters"]["ANALOG"]["LABELS"]["value"] = [f"A{i}" for i in range(analogs)]
+            c["data"]["analogs"] = np.zeros((1, analogs, 60))
+        return c
+
+    files = {"ezc3d (scalar ANALOG:SCALE)": make(3, 1, ["mm"]), "ezc3d (units per point)": make(3, 0, ["mm"] * 3)}
+    theia = make(0, 2, ["mm"])
+    theia.add_parameter("TRIAL", "ACTUAL_START_FIELD", [[1], [0]])
+    files["ezc3d (no points, Theia3D start field)"] = theia
+    out = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, c in files.items():
+            path = f"{folder}/f.c3d"
+            c.write(path)
+            out[name] = Path(path).read_bytes()
+    return out
+
+
+class Trc:
+    """The real TRC excerpt's first frames (commas) and the same as tabs, mutated as text."""
+
+    def __init__(self) -> None:
+        text = (ROOT / "tests" / "data" / "pyomeca" / "markers.trc").read_text(encoding="utf-8")
+        head = text.split("\n")[:14]
+        self.bases = {"pyomeca (commas)": "\n".join(head) + "\n",
+                      "pyomeca (tabs)": "\n".join(ln.replace(",", "\t") for ln in head) + "\n"}
+        self.vocab = sorted({t for b in self.bases.values() for t in tokens(b)} | set(ODD) | set(EXTREME) |
+                            {"PathFileType", "DataRate", "NumMarkers", "Units", "NaN", "mm", "m", "ft", "\t"})
+
+    def case(self, rng: random.Random) -> Case:
+        name = rng.choice(sorted(self.bases))
+        text = mutate_text(rng, self.bases[name], self.vocab)
+        return Case("trc", f"mutated {name}", {"in.trc": encode(text)},
+                    ["import", "trc", "{dir}/in.trc", "-o", "{dir}/out.npz"])
+
+    def cases(self, rng: random.Random, count: int) -> Iterator[Case]:
+        for _ in range(count):
+            yield self.case(rng)
+
+
 GENERATORS: dict[str, Callable[[], Any]] = {"source": Sources, "npz": Npz, "mtake": Mtake, "rig": Rigs,
-                                            "bvh": Bvh, "c3d": C3d}
+                                            "bvh": Bvh, "c3d": C3d, "trc": Trc}
 
 
 def generate(kind: str, seed: int, count: int) -> Iterator[Case]:
@@ -978,6 +1039,7 @@ def warm_up(scratch: Path) -> None:
         with contextlib.suppress(Exception):
             command_module(name)
     for module in ("marionette_lang.interchange.bvh_import", "marionette_lang.interchange.c3d_import",
+                   "marionette_lang.interchange.trc_import",
                    "marionette_lang.tracking.solving.pipeline", "marionette_lang.usd.writer", "c3d"):
         with contextlib.suppress(Exception):
             importlib.import_module(module)

@@ -129,3 +129,70 @@ def test_outputs_and_usage(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     assert "error[E060]" in err and "error[E100]: cannot read" in err
     assert main(["import", "c3d", str(tmp_path / "t.c3d"), "--up", "x"]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["t.c3d"]
+
+
+def ezc3d_file(path: Path, points: int = 3, analogs: int = 0, units: list[str] | None = None,
+               start_field: bool = False) -> np.ndarray:
+    """A C3D written by ezc3d (the format's reference implementation); returns its (F, P, 3) points in file
+    units, as ezc3d reads them back."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import ezc3d
+    c = ezc3d.c3d()
+    c["parameters"]["POINT"]["RATE"]["value"] = [100.0]
+    c["parameters"]["POINT"]["UNITS"]["value"] = units or ["mm"]
+    c["parameters"]["POINT"]["LABELS"]["value"] = [f"M{i}" for i in range(points)]
+    xyz = np.ones((4, points, 7))
+    xyz[:3] = np.random.default_rng(points + analogs).uniform(-900, 900, (3, points, 7))
+    c["data"]["points"] = xyz
+    if analogs:
+        c["parameters"]["ANALOG"]["RATE"]["value"] = [1000.0]
+        c["parameters"]["ANALOG"]["LABELS"]["value"] = [f"A{i}" for i in range(analogs)]
+        c["data"]["analogs"] = np.random.default_rng(1).normal(size=(1, analogs, 70))
+    if start_field:
+        c.add_parameter("TRIAL", "ACTUAL_START_FIELD", [[1], [0]])  # dimensions [2, 1], as Theia3D writes it
+    c.write(str(path))
+    back = ezc3d.c3d(str(path))
+    return np.asarray(back["data"]["points"][:3]).transpose(2, 1, 0)
+
+
+def test_ezc3d_scalar_analog_scale_reads(tmp_path: Path) -> None:
+    src = tmp_path / "one_analog.c3d"
+    want = ezc3d_file(src, analogs=1)  # one analog channel: ezc3d writes ANALOG:SCALE and OFFSET as scalars
+    with src.open("rb") as handle, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert c3d.Reader(handle).get("ANALOG:SCALE").dimensions == []
+    assert main(["import", "c3d", str(src), "-o", str(tmp_path / "t.npz")]) == 0
+    take = load_take(tmp_path / "t.npz")
+    assert take.names == ("M0", "M1", "M2")
+    np.testing.assert_allclose(take.points, want * 0.001, rtol=1e-6)
+
+
+def test_ezc3d_no_points_with_a_theia_start_field_is_e117(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = tmp_path / "theia.c3d"
+    ezc3d_file(src, points=0, analogs=2, start_field=True)
+    assert main(["import", "c3d", str(src), "-o", str(tmp_path / "t.npz")]) == 1
+    assert f"{src}:1:1: error[E117]: the file holds no 3D points" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["theia.c3d"]
+
+
+def test_a_theia_start_field_on_a_file_with_points_reads(tmp_path: Path) -> None:
+    src = tmp_path / "theia.c3d"
+    want = ezc3d_file(src, points=2, start_field=True)
+    assert main(["import", "c3d", str(src), "-o", str(tmp_path / "t.npz")]) == 0
+    np.testing.assert_allclose(load_take(tmp_path / "t.npz").points, want * 0.001, rtol=1e-6)
+
+
+def test_per_point_units_that_agree_are_accepted(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    src = tmp_path / "optotrak.c3d"
+    want = ezc3d_file(src, points=3, units=["mm"] * 3)  # as an Optotrak file gives them
+    assert main(["import", "c3d", str(src), "-o", str(tmp_path / "t.npz")]) == 0
+    take = load_take(tmp_path / "t.npz")
+    assert take.meta["c3d_units"] == "mm"
+    np.testing.assert_allclose(take.points, want * 0.001, rtol=1e-6)
+    mixed = tmp_path / "mixed.c3d"
+    ezc3d_file(mixed, points=3, units=["mm", "m", "mm"])
+    assert main(["import", "c3d", str(mixed), "-o", str(tmp_path / "m.npz")]) == 1
+    err = capsys.readouterr().err
+    assert f"{mixed}:1:1: error[E117]: POINT:UNITS gives the points different units (m, mm)" in err and "hint:" in err
+    assert not (tmp_path / "m.npz").exists()

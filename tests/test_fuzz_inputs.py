@@ -1,7 +1,7 @@
 """The seeded fuzz run of `make test` (issue 13, item 7): every kind of input the command reads.
 
 tests/fuzz_harness.py makes the inputs (mutated and crafted sources, `.npz` and `.mtake` takes,
-rig.json, BVH and C3D files, language server frames) from fixed seeds, so CI sees the same 3,000+
+rig.json, BVH, C3D and TRC files, language server frames) from fixed seeds, so CI sees the same 3,000+
 every run, and replays every input that ever failed (tests/fixtures/fuzz/). The inputs run in a few
 worker processes at once, each under a 2 GB address-space limit and a 10 s timer per input; the
 language server frames go to one real `marionette lsp` subprocess. Every input must exit 0 or 1
@@ -22,8 +22,8 @@ import fuzz_harness as harness
 import pytest
 
 # The inputs each run gives each kind (seed 0), and the workers they share (two cores: five processes).
-COUNTS = {"source": 1300, "npz": 450, "mtake": 400, "rig": 400, "bvh": 400, "c3d": 450, "lsp": 300}
-WORKERS = ("source", "npz,c3d", "mtake", "rig,bvh", "lsp")
+COUNTS = {"source": 1300, "npz": 450, "mtake": 400, "rig": 400, "bvh": 400, "c3d": 450, "trc": 400, "lsp": 300}
+WORKERS = ("source", "npz,c3d", "mtake", "rig,bvh,trc", "lsp")
 HANG_GUARD = 900.0  # seconds for a whole worker: far beyond a passing run, only so a wedged one ends
 
 

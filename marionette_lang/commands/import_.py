@@ -1,5 +1,5 @@
-"""`marionette import bvh|c3d FILE`: BVH motion to a class and a take, C3D markers to a take
-(SPEC section 9, docs/interchange.md). The module is `import_`: `import` is a keyword.
+"""`marionette import bvh|c3d|trc FILE`: BVH motion to a class and a take, C3D or TRC markers to a
+take (SPEC section 9, docs/interchange.md). The module is `import_`: `import` is a keyword.
 
 The outputs (`OUT.mar` and its take `OUT.npz`, or the points take `OUT.npz`) are checked here
 before the import reads anything: none may be FILE (`import c3d walk.npz` would replace it), and
@@ -13,19 +13,21 @@ from pathlib import Path
 from marionette_lang.commands.options import Parser, bvh_conventions, force, refused, source_and_output
 
 NAME = "import"
-HELP = "BVH motion to a class and a take; C3D markers to a take"
+HELP = "BVH motion to a class and a take; C3D or TRC markers to a take"
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:
     formats = parser.add_subparsers(dest="format", required=True, parser_class=Parser)
     bvh = formats.add_parser("bvh", help="write OUT.mar (a class and a scene) and its take OUT.npz")
-    c3d = formats.add_parser("c3d", help="write the markers as a points take OUT.npz")
     source_and_output(bvh, ".mar")
-    source_and_output(c3d, ".npz")
     bvh_conventions(bvh)
-    c3d.add_argument("--up", choices=("z", "y"), default="z", help="the lab's up axis (default z, kept as recorded)")
     force(bvh)
-    force(c3d)
+    for name, what in (("c3d", "C3D"), ("trc", "TRC (OpenSim's text format)")):
+        markers = formats.add_parser(name, help=f"write the markers of a {what} file as a points take OUT.npz")
+        source_and_output(markers, ".npz")
+        markers.add_argument("--up", choices=("z", "y"), default="z",
+                             help="the lab's up axis (default z, kept as recorded)")
+        force(markers)
 
 
 def outputs(args: argparse.Namespace) -> list[Path]:
@@ -48,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
         from marionette_lang.interchange.bvh_import import import_bvh
 
         return import_bvh(args.file, args.output, length_unit=args.length_unit, up=args.up, scale=args.scale)
+    if args.format == "trc":
+        from marionette_lang.interchange.trc_import import import_trc
+
+        return import_trc(args.file, args.output, up=args.up)
     from marionette_lang.interchange.c3d_import import import_c3d
 
     return import_c3d(args.file, args.output, up=args.up)

@@ -12,7 +12,6 @@ recorded (`--up y` turns a +Y-up lab to +Z up).
 from __future__ import annotations
 
 import os
-import struct
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -39,12 +38,11 @@ class C3dError(Exception):
         self.code, self.message, self.hint = code, message, hint
 
 
-# What the c3d package raises on a damaged file: its own checks are asserts ("SCALE: cannot get value
-# as float32 array"), and damaged words reach numpy and struct as overflows (a uint16 frame count),
-# short buffers ("buffer is smaller than requested size") and impossible shapes. These are caught only
-# around calls into the package (`_reading`), so an error in this module's own code stays a traceback.
-_READER_ERRORS = (AssertionError, ValueError, TypeError, IndexError, KeyError, OverflowError, ZeroDivisionError,
-                  struct.error, EOFError)
+# What the c3d package raises on a damaged file is anything: its own checks are asserts ("SCALE: cannot get
+# value as float32 array"), damaged words reach numpy and struct as overflows (a uint16 frame count), short
+# buffers ("buffer is smaller than requested size") and impossible shapes, and unhandled cases end in
+# UnboundLocalError or AttributeError. So every Exception is caught, but only around calls into the package
+# (`_reading`), so an error in this module's own code stays a traceback.
 _DAMAGED = "the header or parameter section is damaged"
 _FRAMES_DAMAGED = "the parameter section (which the frames are read by) or the data section is damaged"
 
@@ -56,7 +54,7 @@ def _reading(doing: str, hint: str = _DAMAGED) -> Iterator[None]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             yield
-    except _READER_ERRORS as exc:
+    except Exception as exc:
         why = " ".join(str(exc).split())
         why = why if len(why) <= 160 else why[:157] + "..."
         raise C3dError("E115", f"not a readable C3D file: {doing} failed ({type(exc).__name__}: {why})",
@@ -105,10 +103,59 @@ def _processor_problem(handle: BinaryIO, block: int) -> str | None:
     return None
 
 
-def read_c3d(path: Path) -> tuple[Take, int]:
-    """The points take and its count of missing samples; raises C3dError."""
+def _units(reader: Any) -> str:
+    """POINT:UNITS (mm when absent or blank): one string, or one per point (an Optotrak file says `mm` for
+    each) when they all agree."""
+    with _reading("reading its point units"):
+        param = reader.get("POINT:UNITS")
+        if param is None:
+            return "mm"
+        many = len(param.dimensions) >= 2
+        raw = [str(u) for u in param.string_array.ravel()] if many else [str(param.string_value)]
+    found = sorted({u.strip().lower() for u in raw if u.strip()}) or ["mm"]
+    if len(found) > 1:
+        raise C3dError("E117", f"POINT:UNITS gives the points different units ({', '.join(found)})",
+                       "all points of a C3D file share one unit: mm, cm, m or in")
+    if found[0] not in UNITS:
+        raise C3dError("E117", f"unknown POINT:UNITS `{found[0]}`", "expected mm, cm, m or in")
+    return found[0]
+
+
+def _point_reader(handle: BinaryIO) -> Any:
+    """The c3d package's Reader, less two of its failures on files that other tools write and read.
+
+    - `read_frames` computes ANALOG:SCALE and OFFSET even when asked not to apply them, and fails when
+      they are scalars (as ezc3d writes them for one analog channel). Analogs are not imported, so the
+      transform is the identity here.
+    - The first and last frames come from TRIAL:ACTUAL_START_FIELD and ACTUAL_END_FIELD, read as two
+      16-bit words; Theia3D writes them with dimensions [2, 1], which the reader cannot shape. A field
+      it cannot read gives way to the header's frame numbers."""
     import c3d
 
+    class PointReader(c3d.Reader):  # type: ignore[misc]
+        def get_analog_transform(self) -> tuple[np.ndarray, np.ndarray]:
+            shape = (int(self.analog_used), int(self.analog_per_frame))
+            return np.ones(shape), np.zeros(shape, dtype=int)
+
+        @property
+        def first_frame(self) -> int:
+            try:
+                return int(super().first_frame)
+            except Exception:  # a field of another shape or type than the reader expects
+                return int(self.header.first_frame)
+
+        @property
+        def last_frame(self) -> int:
+            try:
+                return int(super().last_frame)
+            except Exception:
+                return int(self.header.last_frame)
+
+    return PointReader(handle)
+
+
+def read_c3d(path: Path) -> tuple[Take, int]:
+    """The points take and its count of missing samples; raises C3dError."""
     try:
         handle = open_input(path, MAX_C3D_BYTES)
     except InputError as exc:
@@ -126,28 +173,26 @@ def read_c3d(path: Path) -> tuple[Take, int]:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                reader = c3d.Reader(handle)
-        except _READER_ERRORS as exc:  # the reader signals bad headers with many exception types
+                reader = _point_reader(handle)
+        except Exception as exc:  # the reader signals bad headers with many exception types
             raise C3dError("E115", f"not a readable C3D file ({type(exc).__name__}: {exc})", _DAMAGED) from None
         # The reader hands out numpy scalars (uint16 for most header words): Python ints, so sums cannot
         # wrap, and the frame count is taken from the first and last frames here (the reader's own
         # frame_count subtracts them as uint16 and overflows on a damaged header).
         with _reading("reading its header and parameters"):
-            points, rate = int(reader.point_used), float(reader.point_rate)
-            first, last = int(reader.first_frame), int(reader.last_frame)
-        frames = last - first + 1
+            points = int(reader.point_used)
         if points <= 0:
             raise C3dError("E117", "the file holds no 3D points (POINT:USED is 0)", "analog-only files have no markers")
+        with _reading("reading its header and parameters"):
+            rate = float(reader.point_rate)
+            first, last = int(reader.first_frame), int(reader.last_frame)
+        frames = last - first + 1
         if not 0 < rate <= MAX_RATE:
             raise C3dError("E117", f"point rate {rate:g} Hz is not a rate up to {MAX_RATE:g} Hz")
         if not 0 < frames <= MAX_FRAMES:
             raise C3dError("E117", f"{frames:,} frames (first {first}, last {last}) is outside "
                            f"1..{MAX_FRAMES:,}")
-        with _reading("reading its header and parameters"):
-            param = reader.get("POINT:UNITS")
-            units = str(param.string_value).strip().lower() if param is not None else "mm"
-        if units not in UNITS:
-            raise C3dError("E117", f"unknown POINT:UNITS `{units}`", "expected mm, cm, m or in")
+        units = _units(reader)
         with _reading("reading its header and parameters"):
             scale, analog = float(reader.point_scale), int(reader.analog_used)
             per_frame, data_block = int(reader.analog_per_frame), int(reader.header.data_block)
