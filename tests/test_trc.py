@@ -115,3 +115,16 @@ def test_small_trc_values_and_gaps(tmp_path: Path) -> None:
     want = np.arange(18, dtype=np.float64).reshape(3, 2, 3) + 1
     want[1, 0] = want[2, 1] = np.nan  # NaN, and all three exactly 0, are gaps
     np.testing.assert_allclose(points, want * 0.001, rtol=1e-15)
+
+
+def test_short_rows_cannot_claim_more_than_the_file_holds(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    count = 20_000
+    src = tmp_path / "in.trc"
+    head = ["PathFileType\t4\t(X/Y/Z)\tin.trc", "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits",
+            f"100\t100\t300\t{count}\tmm", "Frame#\tTime\t" + "\t".join(f"m{i}\t\t" for i in range(count)),
+            "\t\tX1", ""]
+    rows = [f"{f}\t{f / 100}" for f in range(1, 300)] + ["300\t2.99\t" + "\t".join(["1"] * 3 * count)]
+    src.write_text("\n".join(head + rows) + "\n")  # 300 frames of 20,000 markers: 144 MB from a 0.3 MB file
+    assert main(["import", "trc", str(src), "-o", str(tmp_path / "out.npz")]) == 1
+    assert f"{src}:7:1: error[E119]: 300 frames of 20,000 markers would take 0.1 GB" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.trc"]

@@ -24,7 +24,7 @@ from marionette_lang.interchange.bvh import decode
 from marionette_lang.interchange.bvh_import import UP, output_path, read_input, unique
 from marionette_lang.interchange.c3d_import import MAX_RATE, UNITS
 
-MAX_TRC_BYTES = 1 << 30  # 1 GB of text: hours of markers; a larger file is refused, not read
+MAX_TRC_BYTES = 1 << 28  # 256 MB of text: hours of markers; a larger file is refused, not read
 _KEYS = ("DataRate", "NumMarkers", "Units")
 
 
@@ -113,6 +113,10 @@ def read_trc(data: bytes, path: str) -> tuple[Take, int, int | None]:
         raise TrcError("E119", "the file holds no frames", len(lines), hint="each frame is a row after line 5")
     if len(rows) > MAX_FRAMES:
         raise TrcError("E119", f"{len(rows):,} frames, over the limit of {MAX_FRAMES:,}", rows[MAX_FRAMES][0])
+    need = len(rows) * count * 24  # bytes of the (F, P, 3) coordinates, checked before they are allocated:
+    if need > 16 * len(data) + (1 << 26):  # rows that end early could claim far more than the file holds
+        raise TrcError("E119", f"{len(rows):,} frames of {count:,} markers would take {need / 1e9:.1f} GB, far "
+                       "more than the file's values", rows[0][0], hint="most rows end early: is NumMarkers right?")
     xyz = np.empty((len(rows), count, 3))
     flat = xyz.reshape(len(rows), -1)
     first = None
