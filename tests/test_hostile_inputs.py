@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 
 from marionette_lang.cli import main
+from marionette_lang.core.take import load_take
 from marionette_lang.tracking.optics.camera import default_rig, save_rig
 from marionette_lang.tracking.wire import mtake
 from marionette_lang.tracking.wire.protocol import Frame, encode_frame
@@ -723,21 +724,46 @@ C3D_DAMAGE: dict[str, tuple[Callable[[bytes], bytes], type[BaseException], str]]
         lambda d: _c3d_edit(_c3d_edit(d, "TRIAL:ACTUAL_START_FIELD", 3, struct.pack("<HH", 0, 4608)),
                             "TRIAL:ACTUAL_END_FIELD", 3, struct.pack("<HH", 0, 0)),
         OverflowError, "error[E117]: -301,985,276 frames (first 301985280, last 3) is outside 1..10,000,000"),
-    "start_field_without_dimensions": (
-        lambda d: _c3d_edit(d, "TRIAL:ACTUAL_START_FIELD", 1, b"\0"), AssertionError,
-        "error[E115]: not a readable C3D file: reading its header and parameters failed (AssertionError: "
-        "ACTUAL_START_FIELD: cannot get value as"),
-    "analog_scale_without_dimensions": (
-        lambda d: _c3d_edit(d, "ANALOG:SCALE", 1, b"\0"), AssertionError,
-        "error[E115]: not a readable C3D file: reading its frames failed (AssertionError: SCALE: cannot get value"),
-    "gen_scale_of_no_bytes": (
-        lambda d: _c3d_edit(d, "ANALOG:GEN_SCALE", 0, b"\0"), ValueError,
-        "error[E115]: not a readable C3D file: reading its frames failed (ValueError: buffer is smaller than "
-        "requested size)"),
     "unknown_processor_type": (
         lambda d: _c3d_edit(d, "", 3, b"\x53"), UnboundLocalError,
         "error[E115]: not a readable C3D file: its processor type 83 is not Intel (84), DEC (85) or MIPS (86)"),
 }
+
+
+# Damage to what the points do not need, on which the c3d package raises but which the import reads past
+# (docs/interchange.md): a scalar analog scale (as ezc3d writes it), a GEN_SCALE of no bytes, and a start
+# field the reader cannot shape (the header's first frame stands in, as for Theia3D's [2, 1]).
+C3D_READ_PAST: dict[str, tuple[Callable[[bytes], bytes], type[BaseException]]] = {
+    "start_field_without_dimensions": (lambda d: _c3d_edit(d, "TRIAL:ACTUAL_START_FIELD", 1, b"\0"), AssertionError),
+    "analog_scale_without_dimensions": (lambda d: _c3d_edit(d, "ANALOG:SCALE", 1, b"\0"), AssertionError),
+    "gen_scale_of_no_bytes": (lambda d: _c3d_edit(d, "ANALOG:GEN_SCALE", 0, b"\0"), ValueError),
+}
+
+
+@pytest.mark.parametrize("name", sorted(C3D_READ_PAST))
+def test_a_c3d_damaged_where_points_do_not_look_reads(name: str, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """The c3d package itself raises on these (shown first, so the case stays a real one); the import
+    gives the same take as for the undamaged file."""
+    import warnings
+
+    import c3d
+
+    damage, raises = C3D_READ_PAST[name]
+    good = _written_c3d()
+    data = damage(good)
+    with pytest.raises(raises), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reader = c3d.Reader(io.BytesIO(data))
+        assert reader.frame_count > 0
+        assert list(reader.read_frames())
+    (tmp_path / "in.c3d").write_bytes(data)
+    (tmp_path / "good.c3d").write_bytes(good)
+    assert run_here(capsys, tmp_path, "import", "c3d", "in.c3d")[0] == 0
+    assert run_here(capsys, tmp_path, "import", "c3d", "good.c3d")[0] == 0
+    got, want = load_take(tmp_path / "in.npz"), load_take(tmp_path / "good.npz")
+    assert got.names == want.names and got.points is not None and want.points is not None
+    np.testing.assert_array_equal(got.points, want.points)
 
 
 @pytest.mark.parametrize("name", sorted(C3D_DAMAGE))
