@@ -101,7 +101,7 @@ def mirrored(rows: list) -> list:
     for row in rows:
         out.append(row)
         name, label, seg, t, (a, left, up), w = row
-        if name.startswith("l") and seg.startswith("left_") or (seg == "center_hip" and label.startswith("L")):
+        if (name.startswith("l") and seg.startswith("left_")) or (seg == "center_hip" and label.startswith("L")):
             out.append(("r" + name[1:], "R" + label[1:], seg.replace("left_", "right_"), t, (a, -left, up), w))
         elif seg == "head" and label.startswith("L"):
             out.append(("r" + name[1:], "R" + label[1:], seg, t, (a, -left, up), w))
@@ -154,8 +154,9 @@ def text() -> str:
             "# come from. Fit a subject's own with `marionette calibrate-subject`.", "marionette 1", "",
             "use std.human", ""]
     body = tracker("plug_in_gait", mirrored(PLUG_IN_GAIT), "Vicon Plug-in Gait's full-body marker set (39 markers).")
-    body += [""] + tracker("upper_body", UPPER_BODY, "The right upper limb and thorax of shared/data/pyomeca "
-                           "(ISB shoulder landmarks).")
+    upper = tracker("upper_body", UPPER_BODY, "The right upper limb and thorax of shared/data/pyomeca "
+                    "(ISB shoulder landmarks).")
+    body += ["", *upper]
     from marionette_lang.format import format_source
 
     return format_source("\n".join(head + body) + "\n")  # in `marionette fmt`'s layout, as std's files are

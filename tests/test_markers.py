@@ -144,3 +144,27 @@ def test_no_marker_of_the_set_in_the_file(tmp_path: Path, capsys: pytest.Capture
     err = capsys.readouterr().err
     assert "error[E126]: take `t.c3d` via plug_in_gait: none of tracker `plug_in_gait`'s 39 markers is in the " \
            "file (its points: BAR, FOO)" in err
+
+
+def test_solve_a_c3d_with_a_scene_that_plays_what_it_writes(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """`marionette solve trial.c3d --tracker plug_in_gait lab.mar -o solved.npz`, where lab.mar's scene
+    plays solved.npz, which does not exist yet: solve compiles only the tracker and its class
+    (issue 14, item 8). The angles it writes then play in that scene as the walk did."""
+    program, body, angles, root_at = truth(tmp_path)
+    tracker = next(t for t in program.trackers if t.name == "plug_in_gait")
+    seen = observe(body, marker_model(tracker), angles, root_at, noise=0.001, dropout=0.05, seed=8)
+    write_c3d(tmp_path / "trial.c3d", [m.label for m in tracker.markers], seen, 30.0)
+    lab = tmp_path / "lab.mar"
+    lab.write_text("marionette 1\nuse std.markers\nscene lab {\n  fps 30\n"
+                   "  figure wendy : female_50 { take \"solved.npz\" }\n}\n", encoding="utf-8")
+    assert main(["check", str(lab)]) == 1  # the take is not there yet
+    capsys.readouterr()
+    assert main(["solve", str(tmp_path / "trial.c3d"), "--tracker", "plug_in_gait", str(lab),
+                 "-o", str(tmp_path / "solved.npz")]) == 0
+    err = capsys.readouterr().err
+    assert "wrote " in err and "90 frames at 30 Hz, 39 markers" in err and "residual RMS" in err
+    scene = compiled(lab).scene("lab")
+    got_angles, got_root = sample_figure(scene.figures[0], np.arange(scene.frame_count, dtype=np.float64))
+    miss = joints(body, got_angles, got_root)[..., :3, 3] - joints(body, angles, root_at)[..., :3, 3]
+    assert float(np.sqrt((miss ** 2).sum(-1).mean())) <= 0.005

@@ -1,4 +1,7 @@
-"""`marionette solve TAKE.mtake --tracker NAME FILE -o take.npz`: a recorded take to joint angles.
+"""`marionette solve TAKE --tracker NAME FILE -o take.npz`: a recorded take to joint angles.
+
+TAKE is a suit's `.mtake`, or a lab's `.c3d` or `.trc` markers through the tracker's marker set
+(the whole-body solver, tracking.solving.markers); only the tracker and its class are compiled.
 
 FILE declares the tracker (and the class it is for); the take is run through the offline
 pipeline (tracking.pipeline) and written as an angles take (docs/takes.md) at the take's own
@@ -12,15 +15,20 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
+from marionette_lang.core.ir import Body, Tracker
+
+MARKER_FILES = (".c3d", ".trc")  # a lab's markers, solved by the whole-body solver (issue 14)
 
 NAME = "solve"
-HELP = "a recorded .mtake through the tracker's pipeline to an angles take"
+HELP = "a recorded .mtake, or a lab's .c3d/.trc markers, through a tracker to an angles take"
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("take", type=Path, metavar="TAKE.mtake")
+    parser.add_argument("take", type=Path, metavar="TAKE", help="a .mtake recording, or a .c3d or .trc marker file")
     parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
@@ -41,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
     if refused([args.output], [args.take, args.file], args):
         return Exit.INPUT_ERROR
     diags = Diagnostics()
-    program = compile_path(args.file, diags, recordings=RECORDINGS)
+    # The tracker and its class are all solve needs: no scene is compiled, so one that plays the
+    # very take this run is about to write does not stop it.
+    program = compile_path(args.file, diags, recordings=RECORDINGS, scenes=False)
     diags.print()
     if program is None:
         return Exit.INPUT_ERROR
@@ -50,6 +60,8 @@ def run(args: argparse.Namespace) -> int:
     except PipelineError as exc:
         print(f"{args.file}: error: {exc}", file=sys.stderr)
         return Exit.INPUT_ERROR
+    if args.take.suffix.lower() in MARKER_FILES:
+        return _markers(args, tracker, body)
     try:
         out = process_take(args.take, tracker, body)
     except PipelineError as exc:
@@ -62,4 +74,33 @@ def run(args: argparse.Namespace) -> int:
                                 meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
           f"{out.seen:.0%} of group samples seen", file=sys.stderr)
+    return Exit.OK
+
+
+def _markers(args: argparse.Namespace, tracker: Tracker, body: Body) -> int:
+    """A lab's C3D or TRC file through the tracker's marker set (tracking.solving.markers)."""
+    from marionette_lang.core.ir import RecordingError
+    from marionette_lang.core.take import Take, save_take
+    from marionette_lang.tracking.solving.markers import solve_markers
+
+    if not tracker.markers:
+        print(f"{args.file}: error: tracker `{tracker.name}` declares no markers, so it cannot read "
+              f"`{args.take.name}` (add `marker NAME on SEGMENT at X Y Z` lines)", file=sys.stderr)
+        return Exit.INPUT_ERROR
+    try:
+        out = solve_markers(args.take, tracker, body)
+    except RecordingError as exc:
+        print(f"{args.take}: error: {exc}", file=sys.stderr)
+        return Exit.INPUT_ERROR
+    for text in out.warnings:
+        print(f"{args.take}: warning: {text}", file=sys.stderr)
+    fit = out.fit
+    save_take(args.output, Take("angles", out.rate, body.names, body.class_name, out.angles, out.root_at,
+                                source=f"marionette solve {args.take.name} --tracker {tracker.name}",
+                                meta={"marker_rms_mm": f"{fit.rms * 1000:.2f}",
+                                      "marker_max_mm": f"{fit.max * 1000:.2f}"}))
+    seen = float(np.isfinite(out.observed).all(axis=-1).mean())
+    print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {len(tracker.markers)} markers "
+          f"({seen:.0%} of samples seen), residual RMS {fit.rms * 1000:.1f} mm, max {fit.max * 1000:.1f} mm",
+          file=sys.stderr)
     return Exit.OK

@@ -111,6 +111,7 @@ class TrackedTakes:
             result = process(Path(path).parent / label, tracker, body)
         except RecordingError as exc:
             self.diags.error("E126", f"take `{label}` via {tracker.name}: {exc}", where,
+                             "the file's path is relative to this file" if suffix != RECORDING else
                              f"the recording's path is relative to this file, tracker `{tracker.name}`'s "
                              f"calibration to {tracker.path}")
             return None

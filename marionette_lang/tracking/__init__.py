@@ -27,4 +27,5 @@ def process_markers(path: Path, tracker: Tracker, body: Body) -> Recorded:
     return solve_markers(path, tracker, body)
 
 
-RECORDINGS: dict[str, RecordingProcessor] = {".mtake": process_mtake, ".c3d": process_markers}
+RECORDINGS: dict[str, RecordingProcessor] = {".mtake": process_mtake, ".c3d": process_markers,
+                                              ".trc": process_markers}

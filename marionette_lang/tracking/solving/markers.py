@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from marionette_lang.core.inputs import InputError, read_bounded
 from marionette_lang.core.ir import Body, RecordingError, Tracker
 from marionette_lang.core.names import label_key
 from marionette_lang.core.take import Take
@@ -48,7 +49,18 @@ def read_points(path: Path) -> Take:
             raise RecordingError(f"{exc.message} ({exc.code})") from None
         except OSError as exc:
             raise RecordingError(f"cannot read it: {exc.strerror or exc}") from None
-    raise RecordingError(f"`{suffix}` is not a marker file this build reads (C3D)")
+    if suffix == ".trc":
+        from marionette_lang.interchange.trc_import import MAX_TRC_BYTES, TrcError, read_trc
+
+        try:
+            data = read_bounded(path, MAX_TRC_BYTES)
+        except InputError as exc:
+            raise RecordingError(f"cannot read it: {exc}") from None
+        try:
+            return read_trc(data, str(path))[0]
+        except TrcError as exc:
+            raise RecordingError(f"line {exc.line}: {exc.message} ({exc.code})") from None
+    raise RecordingError(f"`{suffix}` is not a marker file this build reads (C3D, TRC)")
 
 
 def observed_markers(take: Take, tracker: Tracker) -> tuple[np.ndarray, list[str]]:
