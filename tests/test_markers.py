@@ -168,3 +168,41 @@ def test_solve_a_c3d_with_a_scene_that_plays_what_it_writes(tmp_path: Path,
     got_angles, got_root = sample_figure(scene.figures[0], np.arange(scene.frame_count, dtype=np.float64))
     miss = joints(body, got_angles, got_root)[..., :3, 3] - joints(body, angles, root_at)[..., :3, 3]
     assert float(np.sqrt((miss ** 2).sum(-1).mean())) <= 0.005
+
+
+def write_trc(path: Path, labels: list[str], points: np.ndarray, rate: float) -> None:
+    """OpenSim's text marker format, in mm, an empty field for a marker not seen."""
+    lines = ["PathFileType\t4\t(X/Y/Z)\t" + path.name,
+             "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
+             f"{rate:g}\t{rate:g}\t{len(points)}\t{len(labels)}\tmm\t{rate:g}\t1\t{len(points)}",
+             "Frame#\tTime\t" + "\t".join(f"{label}\t\t" for label in labels),
+             "\t\t" + "\t".join(f"X{k}\tY{k}\tZ{k}" for k in range(1, len(labels) + 1))]
+    for f, frame in enumerate(points):
+        cells = ["" if not np.isfinite(v) else f"{v * 1000:.4f}" for v in frame.reshape(-1)]
+        lines.append(f"{f + 1}\t{f / rate:.5f}\t" + "\t".join(cells))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def test_a_y_up_trc_plays_as_the_z_up_c3d_of_the_same_markers(tmp_path: Path) -> None:
+    """The same simulated walk as a +Z-up C3D via plug_in_gait and as a +Y-up TRC (OpenSim's) via a
+    copy of the set that says `up y`: the two figures' angles agree to 0.01 degrees."""
+    program, body, angles, root_at = truth(tmp_path)
+    tracker = next(t for t in program.trackers if t.name == "plug_in_gait")
+    seen = observe(body, marker_model(tracker), angles[:30], root_at[:30], noise=0.001, seed=3)
+    labels = [m.label for m in tracker.markers]
+    write_c3d(tmp_path / "z.c3d", labels, seen, 30.0)
+    to_file = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # world +Z up -> file +Y up
+    write_trc(tmp_path / "y.trc", labels, seen @ to_file.T, 30.0)
+    std = (ROOT / "marionette_lang" / "std" / "markers.mar").read_text(encoding="utf-8")
+    block = std[std.index("tracker plug_in_gait"):std.index("}", std.index("tracker plug_in_gait")) + 1]
+    (tmp_path / "ysets.mar").write_text("use std.human\n" + block.replace("tracker plug_in_gait for human {",
+                                        "tracker pig_y for human {\n  up y"), encoding="utf-8")
+    (tmp_path / "both.mar").write_text(
+        "marionette 1\nuse std.markers\nuse \"ysets.mar\"\nscene lab {\n  fps 30\n"
+        "  figure z : female_50 { take \"z.c3d\" via plug_in_gait }\n"
+        "  figure y : female_50 { take \"y.trc\" via pig_y }\n}\n", encoding="utf-8")
+    scene = compiled(tmp_path / "both.mar").scene("lab")
+    times = np.arange(scene.frame_count, dtype=np.float64)
+    za, zr = sample_figure(scene.figures[0], times)
+    ya, yr = sample_figure(scene.figures[1], times)
+    assert np.degrees(np.abs(za - ya)).max() < 0.01 and np.abs(zr - yr).max() < 1e-5

@@ -39,7 +39,7 @@ class Trackers:
         body = self.bodies.get(str(target))
         if body is None:
             return None
-        calibration, rate, lowpass = "", None, None
+        calibration, rate, lowpass, up = "", None, None, "z"
         groups: list[LedGroup] = []
         derived: list[Derived] = []
         owner: dict[int, int] = {}  # LED id -> line of the group that has it
@@ -51,6 +51,12 @@ class Trackers:
             elif item.data == "rate":
                 rate = units.token_quantity(path, item.children[0], units.RATE, self.diags)
                 ok = ok and rate is not None
+            elif item.data == "up":
+                up = str(item.children[0])
+                if up == "x":
+                    self.diags.error("E140", "`up x`: a lab's up axis is z or y", span(path, item),
+                                     "write `up z` (Vicon, Qualisys) or `up y` (OpenSim's TRC files)")
+                    ok = False
             elif item.data == "lowpass":
                 lowpass = self._filter(path, item)
                 ok = ok and lowpass is not None
@@ -80,7 +86,7 @@ class Trackers:
         if not ok or markers is None:
             return None
         return Tracker(decl.name, body.class_name, calibration, path, rate, lowpass, tuple(groups), tuple(derived),
-                       decl.span, markers)
+                       decl.span, markers, up)
 
     def _markers(self, path: str, items: list[Tree], body: Body) -> tuple[Marker, ...] | None:
         """The marker set: each name and each file label once (labels compared as they are matched,

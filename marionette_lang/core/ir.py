@@ -263,6 +263,7 @@ class Tracker:
     derived: tuple[Derived, ...]
     span: Span
     markers: tuple[Marker, ...] = ()  # a marker set (issue 14), for C3D and TRC takes
+    up: str = "z"  # the lab's up axis in those files: "z" (Vicon, Qualisys) or "y" (OpenSim's TRC)
 
     def bound_to(self, own: Body, body: Body) -> Tracker:
         """A tracker names segments of its class (`own`); a figure of a class extending it may order

@@ -20,6 +20,7 @@ from marionette_lang.core.names import label_key
 from marionette_lang.core.take import Take
 from marionette_lang.runtime.solve.whole_body import MarkerFit, Markers, fit_markers
 
+Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # interchange's UP["y"]
 RMS_WARNING = 0.02  # m
 MAX_WARNING = 0.04  # m
 
@@ -92,6 +93,8 @@ def solve_markers(path: Path, tracker: Tracker, body: Body) -> MarkerRecording:
     """The marker file at `path` fitted with `tracker`'s marker set on `body`; RecordingError on bad input."""
     take = read_points(path)
     observed, lacking = observed_markers(take, tracker)
+    if tracker.up == "y":  # +Y up, as OpenSim writes TRC: (x, y, z) -> (x, -z, y), +90 deg about X
+        observed = observed @ Y_UP.T
     if len(lacking) == len(tracker.markers):
         shown = ", ".join(sorted(take.names)[:8]) + (", ..." if len(take.names) > 8 else "")
         raise RecordingError(f"none of tracker `{tracker.name}`'s {len(tracker.markers)} markers is in the file "
