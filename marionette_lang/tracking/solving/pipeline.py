@@ -52,6 +52,7 @@ class Processed:
     seen: float  # share of group samples with at least one LED triangulated
     fill: FillReport
     warnings: tuple[str, ...]
+    observed: np.ndarray  # (F, G, 3) each LED group's point as the last pass measured it, unfiltered, NaN unseen
 
 
 def regular(batch: FrameBatch) -> tuple[np.ndarray, np.ndarray, int]:
@@ -122,7 +123,7 @@ def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: R
         angles, root_at, warnings = _solve(body, points)
         offsets = world_offsets(pose(body, angles, root_at)[0], wear)
     notes = tuple(warnings) + ((report.summary(),) if report.unfilled else ())
-    return Processed(np.arange(len(codes)) / rate, points, angles, root_at, rate, lost, seen, report, notes)
+    return Processed(np.arange(len(codes)) / rate, points, angles, root_at, rate, lost, seen, report, notes, groups)
 
 
 def _points(groups: np.ndarray, rest: np.ndarray, tracker: Tracker, body: Body, names: tuple[str, ...],
@@ -186,6 +187,14 @@ def _solve(body: Body, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, list
         warnings.append(f"{int((moved > NOTICE).sum())} of {len(angles)} frames were held to the joint limits by "
                         f"more than {np.degrees(NOTICE):.0f} degrees (at most {np.degrees(moved.max()):.1f})")
     return angles, solution.root_at, warnings
+
+
+def group_residuals(out: Processed, tracker: Tracker, body: Body) -> np.ndarray:
+    """(F, G) metres from each LED group's measured point to its segment's distal joint in the solved
+    pose (forward kinematics of the solved angles), NaN where the group was unseen: how far the figure
+    `solve` wrote is from what the cameras saw, filtering and solving errors together (docs/solving-takes.md)."""
+    distal = pose(body, out.angles, out.root_at)[1][:, [g.segment for g in tracker.groups]]
+    return np.linalg.norm(out.observed - distal, axis=-1)
 
 
 def named_tracker(program: Program, name: str) -> tuple[Tracker, Body]:
