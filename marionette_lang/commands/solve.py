@@ -3,7 +3,8 @@
 FILE declares the tracker (and the class it is for); the take is run through the offline
 pipeline (tracking.pipeline) and written as an angles take (docs/takes.md) at the take's own
 rate, which any scene can then `take "take.npz"`, resampled to its fps. OUT is checked before any
-work: not TAKE or FILE, and not read-only unless --force.
+work: not TAKE or FILE, and not read-only unless --force. `--report DIR` also writes plots and an
+index page of the solve (marionette_lang.report); matplotlib is imported only then.
 """
 
 from __future__ import annotations
@@ -11,9 +12,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
+
+if TYPE_CHECKING:  # numpy and the pipeline are imported by `run`, not by `marionette --help`
+    from marionette_lang.core.ir import Body, Tracker
+    from marionette_lang.tracking.solving.pipeline import Processed
 
 NAME = "solve"
 HELP = "a recorded .mtake through the tracker's pipeline to an angles take"
@@ -24,6 +30,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
+    parser.add_argument("--report", type=Path, metavar="DIR",
+                        help="also write plots of residuals, gaps and joint angles and an index.html into DIR "
+                             "(a DIR that is not an earlier report is replaced only with --force)")
     parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
     force(parser)
 
@@ -38,7 +47,9 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
         return Exit.INPUT_ERROR
-    if refused([args.output], [args.take, args.file], args):
+    if refused([args.output] + ([args.report] if args.report else []), [args.take, args.file], args):
+        return Exit.INPUT_ERROR
+    if args.report and _report_refused(args):
         return Exit.INPUT_ERROR
     diags = Diagnostics()
     program = compile_path(args.file, diags, recordings=RECORDINGS)
@@ -62,4 +73,34 @@ def run(args: argparse.Namespace) -> int:
                                 meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
           f"{out.seen:.0%} of group samples seen", file=sys.stderr)
+    if args.report:
+        _report(args, out, tracker, body)
     return Exit.OK
+
+
+def _report_refused(args: argparse.Namespace) -> bool:
+    """Whether `--report DIR` may not be written (report.problem), checked before any work."""
+    from marionette_lang.report import problem
+
+    why = problem(args.report, [args.take, args.file, args.output], args.force)
+    if why:
+        print(f"{args.report}: error: cannot write the report: {why}", file=sys.stderr)
+    return why is not None
+
+
+def _report(args: argparse.Namespace, out: Processed, tracker: Tracker, body: Body) -> None:
+    """The report of the solved take: each LED group is a marker, seen where it was triangulated,
+    its residual the distance from its measured point to the solved figure's joint."""
+    import numpy as np
+
+    from marionette_lang.report import write_report
+    from marionette_lang.tracking.solving.pipeline import group_residuals
+
+    summary = write_report(args.report, rate=out.rate, joint_names=body.names, angles=out.angles,
+                           limits=[s.limits for s in body.segments],
+                           marker_names=[body.names[g.segment] for g in tracker.groups],
+                           residuals=group_residuals(out, tracker, body), gaps=np.isfinite(out.observed).all(-1),
+                           parents=[s.parent for s in body.segments],
+                           title=f"{Path(args.take).name} via {tracker.name}")
+    print(f"wrote {args.report / 'index.html'}: residuals {summary.rms * 1e3:.1f} mm RMS, "
+          f"{summary.max * 1e3:.1f} mm max, {len(summary.contacts)} joint limits reached", file=sys.stderr)

@@ -132,9 +132,10 @@ def _running(pid: int) -> bool:
     return True
 
 
-def stale_temporaries(targets: Iterable[Path]) -> list[Path]:
+def stale_temporaries(targets: Iterable[Path], directories: bool = False) -> list[Path]:
     """The temporary files beside `targets` left by writers that are no longer running: one
-    listing per folder, however many targets it holds (a render's thousands of frames)."""
+    listing per folder, however many targets it holds (a render's thousands of frames). With
+    `directories`, the temporary folders instead (a report is built in one, report.folder)."""
     folders: dict[Path, set[str]] = {}
     for target in targets:
         folders.setdefault(target.parent if str(target.parent) else Path("."), set()).add(target.name)
@@ -149,7 +150,7 @@ def stale_temporaries(targets: Iterable[Path]) -> list[Path]:
             pids = {int(m["pid"]) for m in (_TEMP_GREEDY.fullmatch(name), _TEMP_LAZY.fullmatch(name))
                     if m is not None and m["name"] in names}
             try:
-                regular = entry.is_file(follow_symlinks=False)
+                regular = entry.is_dir(follow_symlinks=False) if directories else entry.is_file(follow_symlinks=False)
             except OSError:
                 continue
             if regular and pids and not any(_running(pid) for pid in pids):
