@@ -6,7 +6,8 @@ TAKE is a suit's `.mtake`, or a lab's `.c3d` or `.trc` markers through the track
 FILE declares the tracker (and the class it is for); the take is run through the offline
 pipeline (tracking.pipeline) and written as an angles take (docs/takes.md) at the take's own
 rate, which any scene can then `take "take.npz"`, resampled to its fps. OUT is checked before any
-work: not TAKE or FILE, and not read-only unless --force.
+work: not TAKE or FILE, and not read-only unless --force. `--report DIR` also writes plots and an
+index page of the solve (marionette_lang.report); matplotlib is imported only then.
 """
 
 from __future__ import annotations
@@ -14,14 +15,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
-from marionette_lang.core.ir import Body, Tracker
 
 MARKER_FILES = (".c3d", ".trc")  # a lab's markers, solved by the whole-body solver (issue 14)
+
+if TYPE_CHECKING:  # numpy and the pipeline are imported by `run`, not by `marionette --help`
+    from marionette_lang.core.ir import Body, Tracker
+    from marionette_lang.tracking.solving.pipeline import Processed
 
 NAME = "solve"
 HELP = "a recorded .mtake, or a lab's .c3d/.trc markers, through a tracker to an angles take"
@@ -32,6 +35,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
+    parser.add_argument("--report", type=Path, metavar="DIR",
+                        help="also write plots of residuals, gaps and joint angles and an index.html into DIR "
+                             "(a DIR that is not an earlier report is replaced only with --force)")
     parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
     force(parser)
 
@@ -46,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
         return Exit.INPUT_ERROR
-    if refused([args.output], [args.take, args.file], args):
+    if refused([args.output] + ([args.report] if args.report else []), [args.take, args.file], args):
+        return Exit.INPUT_ERROR
+    if args.report and _report_refused(args):
         return Exit.INPUT_ERROR
     diags = Diagnostics()
     # The tracker and its class are all solve needs: no scene is compiled, so one that plays the
@@ -74,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
                                 meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
           f"{out.seen:.0%} of group samples seen", file=sys.stderr)
+    if args.report:
+        _report(args, out, tracker, body)
     return Exit.OK
 
 
@@ -92,6 +102,8 @@ def _markers(args: argparse.Namespace, tracker: Tracker, body: Body) -> int:
     except RecordingError as exc:
         print(f"{args.take}: error: {exc}", file=sys.stderr)
         return Exit.INPUT_ERROR
+    import numpy as np
+
     for text in out.warnings:
         print(f"{args.take}: warning: {text}", file=sys.stderr)
     fit = out.fit
@@ -103,4 +115,42 @@ def _markers(args: argparse.Namespace, tracker: Tracker, body: Body) -> int:
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {len(tracker.markers)} markers "
           f"({seen:.0%} of samples seen), residual RMS {fit.rms * 1000:.1f} mm, max {fit.max * 1000:.1f} mm",
           file=sys.stderr)
+    if args.report:
+        from marionette_lang.report import write_report
+
+        summary = write_report(args.report, rate=out.rate, joint_names=body.names, angles=out.angles,
+                               limits=[s.limits for s in body.segments], marker_names=out.markers.names,
+                               residuals=fit.residuals, gaps=np.isfinite(out.observed).all(-1),
+                               parents=[s.parent for s in body.segments],
+                               title=f"{args.take.name} via {tracker.name}")
+        print(f"wrote {args.report / 'index.html'}: residuals {summary.rms * 1e3:.1f} mm RMS, "
+              f"{summary.max * 1e3:.1f} mm max, {len(summary.contacts)} joint limits reached", file=sys.stderr)
     return Exit.OK
+
+
+def _report_refused(args: argparse.Namespace) -> bool:
+    """Whether `--report DIR` may not be written (report.problem), checked before any work."""
+    from marionette_lang.report import problem
+
+    why = problem(args.report, [args.take, args.file, args.output], args.force)
+    if why:
+        print(f"{args.report}: error: cannot write the report: {why}", file=sys.stderr)
+    return why is not None
+
+
+def _report(args: argparse.Namespace, out: Processed, tracker: Tracker, body: Body) -> None:
+    """The report of the solved take: each LED group is a marker, seen where it was triangulated,
+    its residual the distance from its measured point to the solved figure's joint."""
+    import numpy as np
+
+    from marionette_lang.report import write_report
+    from marionette_lang.tracking.solving.pipeline import group_residuals
+
+    summary = write_report(args.report, rate=out.rate, joint_names=body.names, angles=out.angles,
+                           limits=[s.limits for s in body.segments],
+                           marker_names=[body.names[g.segment] for g in tracker.groups],
+                           residuals=group_residuals(out, tracker, body), gaps=np.isfinite(out.observed).all(-1),
+                           parents=[s.parent for s in body.segments],
+                           title=f"{Path(args.take).name} via {tracker.name}")
+    print(f"wrote {args.report / 'index.html'}: residuals {summary.rms * 1e3:.1f} mm RMS, "
+          f"{summary.max * 1e3:.1f} mm max, {len(summary.contacts)} joint limits reached", file=sys.stderr)
