@@ -85,43 +85,48 @@ class Driver:
         value_stack: list[Any] = []
         push_state, push_value = state_stack.append, value_stack.append
         new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
-        pos, line, line_start, n = 0, 1, 0, len(text)
-        while pos < n:
-            lexer = lexers.get(state)
-            if lexer is None:
-                lexer = self._lexer(state)
-            mres, keywords, ignore, newlines = lexer
-            for mre in mres:
-                m = mre.match(text, pos)
-                if m is not None:
-                    break
-            else:
-                return None
-            value = m.group(0)
-            type_ = m.lastgroup
-            end = m.end()
-            col = pos - line_start + 1
-            start_line = line
-            if type_ in newlines:
-                count = value.count("\n")
-                if count:
-                    line += count
-                    line_start = pos + value.rindex("\n") + 1
-            if type_ in ignore:
+        pos, line, line_start, n, end_state = 0, 1, 0, len(text), self._end
+        while True:
+            if pos < n:
+                lexer = lexers.get(state)
+                if lexer is None:
+                    lexer = self._lexer(state)
+                mres, keywords, ignore, newlines = lexer
+                for mre in mres:
+                    m = mre.match(text, pos)
+                    if m is not None:
+                        break
+                else:
+                    return None
+                value = m.group(0)
+                type_ = m.lastgroup
+                end = m.end()
+                col = pos - line_start + 1
+                start_line = line
+                if type_ in newlines:
+                    count = value.count("\n")
+                    if count:
+                        line += count
+                        line_start = pos + value.rindex("\n") + 1
+                if type_ in ignore:
+                    pos = end
+                    continue
+                table = keywords.get(type_)
+                if table is not None:
+                    type_ = table.get(value, type_)
+                tok = new_str(Token, value)
+                tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
+                tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
                 pos = end
-                continue
-            table = keywords.get(type_)
-            if table is not None:
-                type_ = table.get(value, type_)
-            tok = new_str(Token, value)
-            tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
-            tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
-            pos = end
-            if keep is not None:
-                keep.append(tok)
+                if keep is not None:
+                    keep.append(tok)
+            else:  # the end of input: reduce until the start symbol is accepted
+                type_, tok = "$END", None
             while True:
                 action = states[state].get(type_)
                 if action.__class__ is int:
+                    if tok is None:
+                        return None
                     state = action
                     push_state(state)
                     push_value(tok)
@@ -138,7 +143,8 @@ class Driver:
                 push_value(callback(children))
                 state = states[state_stack[-1]][goal]
                 push_state(state)
-        return self._finish(state_stack, value_stack)
+                if tok is None and state == end_state:
+                    return value_stack[-1]
 
     def _lexer(self, state: int) -> _Lexer:
         lexer = self._contextual[state]
@@ -147,22 +153,3 @@ class Driver:
             tables = self._tables[id(lexer)] = _lexer_tables(lexer)
         self._lexers[state] = tables
         return tables
-
-    def _finish(self, state_stack: list[int], value_stack: list[Any]) -> Any:
-        """The end of input: reduce until the start symbol is accepted."""
-        states = self._states
-        while True:
-            action = states[state_stack[-1]].get("$END")
-            if action is None or action.__class__ is int:
-                return None
-            size, callback, goal = action
-            if size:
-                children = value_stack[-size:]
-                del state_stack[-size:]
-                del value_stack[-size:]
-            else:
-                children = []
-            value_stack.append(callback(children))
-            state_stack.append(states[state_stack[-1]][goal])
-            if state_stack[-1] == self._end:
-                return value_stack[-1]
