@@ -4,6 +4,8 @@ The order is the thesis's: correct each camera through its lookup table, triangu
 average each LED group into one virtual point, low-pass filter, add the derived points, fill what
 stayed hidden from history and anatomy, and solve the points to angles within the joint limits.
 Groups are then refined from the solved pose (tracking.groups) and the later steps run again.
+A sparse garment, whose points leave the per-segment solve guessing, has every LED fitted to the
+whole body at once instead (tracking.solving.sparse).
 Offline filtering is zero-phase; `live.LiveSolver` runs the same steps frame by frame.
 """
 
@@ -24,7 +26,15 @@ from marionette_lang.tracking.optics.camera import Rig, RigError, dequantize, lo
 from marionette_lang.tracking.optics.triangulate import reconstruct
 from marionette_lang.tracking.solving.filters import lowpass_offline, midpoint
 from marionette_lang.tracking.solving.gaps import Anatomy, Chain, FillReport, fill_gaps
-from marionette_lang.tracking.solving.groups import facing_offsets, group_points, layout, pose, world_offsets
+from marionette_lang.tracking.solving.groups import (
+    Layout,
+    facing_offsets,
+    group_points,
+    layout,
+    pose,
+    world_offsets,
+)
+from marionette_lang.tracking.solving.sparse import fit_garment, sparse
 from marionette_lang.tracking.wire.decode import FrameBatch
 
 if TYPE_CHECKING:
@@ -44,7 +54,7 @@ class Processed:
     """A solved take at its own rate: frame k is at time[k] seconds from the first frame."""
 
     time: np.ndarray  # (F,) seconds
-    points: np.ndarray  # (F, S, 3) what the solver was given, NaN for segments without a point
+    points: np.ndarray  # (F, S, 3) what the solver was given (sparse: the joints the fitted LEDs give), NaN: none
     angles: np.ndarray  # (F, S, 3) radians, within the body's limits
     root_at: np.ndarray  # (F, 3) metres
     rate: float  # Hz
@@ -115,14 +125,33 @@ def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: R
     radius = np.array([s.radius for s in body.segments])
     offsets = facing_offsets(leds, wear, radius, np.array([c.position for c in rig.cameras]))
     rest = pose(body, np.array([s.rest for s in body.segments])[None], np.array(body.root_at, float)[None])[1]
-    for k in range(max(passes, 1)):
-        groups = group_points(leds, wear, offsets)
-        cutoff = tracker.lowpass if k == max(passes, 1) - 1 else None  # only the last pass's points are kept
-        points, report = _points(groups, rest, tracker, body, names, model, rate, cutoff)
-        angles, root_at, warnings = _solve(body, points)
-        offsets = world_offsets(pose(body, angles, root_at)[0], wear)
+    if sparse(tracker, body):  # the per-segment solve would guess: every LED fitted at once (tracking.sparse)
+        angles, root_at = fit_garment(tracker, wear, body, leds, rate)
+        hidden, points, report = _grouped(leds, wear, angles, root_at, rest, tracker, body, (names, model), rate)
+        if hidden.any():  # fitted again, with the gap filler's points for the groups wholly hidden
+            angles, root_at = fit_garment(tracker, wear, body, leds, rate, initial=(angles[0], root_at[0]),
+                                          hidden=np.where(hidden[..., None], points[:, wear.segments], np.nan))
+            _, points, report = _grouped(leds, wear, angles, root_at, rest, tracker, body, (names, model), rate)
+        angles, warnings = _held(body, angles)
+    else:
+        for k in range(max(passes, 1)):
+            groups = group_points(leds, wear, offsets)
+            cutoff = tracker.lowpass if k == max(passes, 1) - 1 else None  # only the last pass's points are kept
+            points, report = _points(groups, rest, tracker, body, names, model, rate, cutoff)
+            angles, root_at, warnings = _solve(body, points)
+            offsets = world_offsets(pose(body, angles, root_at)[0], wear)
     notes = tuple(warnings) + ((report.summary(),) if report.unfilled else ())
     return Processed(np.arange(len(codes)) / rate, points, angles, root_at, rate, lost, seen, report, notes)
+
+
+def _grouped(leds: np.ndarray, wear: Layout, angles: np.ndarray, root_at: np.ndarray, rest: np.ndarray,
+             tracker: Tracker, body: Body, known: tuple[tuple[str, ...], Anatomy],
+             rate: float) -> tuple[np.ndarray, np.ndarray, FillReport]:
+    """The groups' points under a fitted pose, as the per-segment path would be given them: (F, G) where a
+    group had no LED seen, (F, S, 3) the points filtered, derived and filled, and the fill report."""
+    groups = group_points(leds, wear, world_offsets(pose(body, angles, root_at)[0], wear))
+    points, report = _points(groups, rest, tracker, body, *known, rate, tracker.lowpass)
+    return ~np.isfinite(groups).all(-1), points, report
 
 
 def _points(groups: np.ndarray, rest: np.ndarray, tracker: Tracker, body: Body, names: tuple[str, ...],
@@ -179,13 +208,19 @@ def _solve(body: Body, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, list
     """Solve, then hold every angle to its limit. Noise keeps a straight knee or a locked twist a
     hair outside its range on most frames; only what moved more than NOTICE is worth a warning."""
     solution = solve(body, points)
-    angles, _, _ = hold_limits(solution.angles, body)
-    moved = np.abs(np.angle(np.exp(1j * (angles - solution.angles)))).max(axis=(1, 2))
+    angles, warnings = _held(body, solution.angles)
+    return angles, solution.root_at, warnings
+
+
+def _held(body: Body, solved: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """`solved` held to the body's limits, with a warning if a frame moved further than NOTICE."""
+    angles, _, _ = hold_limits(solved, body)
+    moved = np.abs(np.angle(np.exp(1j * (angles - solved)))).max(axis=(1, 2))
     warnings = []
     if (moved > NOTICE).any():
         warnings.append(f"{int((moved > NOTICE).sum())} of {len(angles)} frames were held to the joint limits by "
                         f"more than {np.degrees(NOTICE):.0f} degrees (at most {np.degrees(moved.max()):.1f})")
-    return angles, solution.root_at, warnings
+    return angles, warnings
 
 
 def named_tracker(program: Program, name: str) -> tuple[Tracker, Body]:
