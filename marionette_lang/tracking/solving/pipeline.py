@@ -134,6 +134,7 @@ def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: R
                                           hidden=np.where(hidden[..., None], points[:, wear.segments], np.nan))
             _, points, report = _grouped(leds, wear, angles, root_at, rest, tracker, body, (names, model), rate)
         angles, warnings = _held(body, angles)
+        groups = group_points(leds, wear, world_offsets(pose(body, angles, root_at)[0], wear))  # for reports
     else:
         for k in range(max(passes, 1)):
             groups = group_points(leds, wear, offsets)
