@@ -263,6 +263,6 @@ def _result(pb: _Problem, markers: Markers, groups: tuple[tuple[str, ...], ...],
     return SubjectFit(scaled(pb.body, lengths), np.where(pb.nominal > 0, lengths / np.where(pb.nominal > 0,
                       pb.nominal, 1.0), 1.0), groups, shape[:g].copy(), sd[:g], fitted,
                       sd[g:].reshape(-1, 3).max(axis=1), angles, q[:, :3].copy(), dist, marker_rms,
-                      np.nanmax(np.where(seen, dist, np.nan), axis=0, initial=0.0) if total else marker_rms,
+                      np.where(seen.any(axis=0), np.where(seen, dist, -1.0).max(axis=0), np.nan),
                       frame_rms, math.sqrt(float(sq.sum()) / max(total, 1)) if total else math.nan,
                       float(np.nanmax(dist)) if total else math.nan, done)
