@@ -49,6 +49,8 @@ COMMANDS = {c.name: c for c in (
     Command("record", "record", "record the tracker's stream from a serial port to a .mtake take"),
     Command("calibrate", "calibrate", "a recorded pass of the calibration grid to rig.json"),
     Command("solve", "solve", "a recorded .mtake, or a lab's .c3d/.trc markers, through a tracker to an angles take"),
+    Command("calibrate-subject", "calibrate_subject",
+            "fit a subject's segment lengths and marker offsets to a lab's trial, written as a species"),
     Command("fmt", "fmt", "canonical formatting, comments kept"),
     Command("diff", "diff", "a semantic diff of two versions (files or REV:path from git)"),
     Command("new", "new", "create a project scaffold in ./NAME (docs/new.md)"),

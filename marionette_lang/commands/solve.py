@@ -38,6 +38,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="also write plots of residuals, gaps and joint angles and an index.html into DIR "
                              "(a DIR that is not an earlier report is replaced only with --force)")
+    parser.add_argument("--species", metavar="NAME",
+                        help="solve on this species' dimensions (one of the tracker's class, such as the one "
+                             "`calibrate-subject` wrote); default: the class's own")
     parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
     force(parser)
 
@@ -47,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.core.take import Take, save_take
     from marionette_lang.tracking import RECORDINGS
-    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker, process_take
+    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker, process_take, species_body
 
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
@@ -65,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INPUT_ERROR
     try:
         tracker, body = named_tracker(program, args.tracker)
+        body = species_body(program, body, args.species)
     except PipelineError as exc:
         print(f"{args.file}: error: {exc}", file=sys.stderr)
         return Exit.INPUT_ERROR

@@ -245,7 +245,10 @@ def _result(pb: _Problem, markers: Markers, groups: tuple[tuple[str, ...], ...],
     frozen = _frozen(m, q, a)
     u[frozen[:, :, None] | frozen[:, None, :]] = 0.0
     w[frozen] = 0.0
-    np.einsum("fnn->fn", u)[:] += frozen
+    diag = np.einsum("fnn->fn", u)
+    # A pose parameter no marker sees in a frame (an unmarked leg's) has no curvature and no coupling
+    # to the shared parameters: a unit pivot leaves the Schur complement exact and U invertible.
+    diag[:] += frozen | (np.abs(diag) <= 1e-12)
     schur = v - np.einsum("fnp,fnq->pq", w, np.linalg.solve(u, w))
     seen = pb.sw > 0
     dof = max(1, 3 * int(seen.sum()) - len(shape) - int((~frozen).sum()))

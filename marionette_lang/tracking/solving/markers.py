@@ -82,6 +82,11 @@ def observed_markers(take: Take, tracker: Tracker) -> tuple[np.ndarray, list[str
     return out, lacking
 
 
+def upright(observed: np.ndarray, tracker: Tracker) -> np.ndarray:
+    """The points with +Z up: a tracker's `up y` file (OpenSim's TRC) is turned (x, y, z) -> (x, -z, y)."""
+    return observed @ Y_UP.T if tracker.up == "y" else observed
+
+
 def marker_model(tracker: Tracker) -> Markers:
     ms = tracker.markers
     return Markers(np.array([m.segment for m in ms], dtype=np.int64),
@@ -93,8 +98,7 @@ def solve_markers(path: Path, tracker: Tracker, body: Body) -> MarkerRecording:
     """The marker file at `path` fitted with `tracker`'s marker set on `body`; RecordingError on bad input."""
     take = read_points(path)
     observed, lacking = observed_markers(take, tracker)
-    if tracker.up == "y":  # +Y up, as OpenSim writes TRC: (x, y, z) -> (x, -z, y), +90 deg about X
-        observed = observed @ Y_UP.T
+    observed = upright(observed, tracker)
     if len(lacking) == len(tracker.markers):
         shown = ", ".join(sorted(take.names)[:8]) + (", ..." if len(take.names) > 8 else "")
         raise RecordingError(f"none of tracker `{tracker.name}`'s {len(tracker.markers)} markers is in the file "

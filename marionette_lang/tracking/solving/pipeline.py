@@ -244,6 +244,19 @@ def named_tracker(program: Program, name: str) -> tuple[Tracker, Body]:
     return tracker, next(b for b in program.bodies if b.name == tracker.class_name)
 
 
+def species_body(program: Program, body: Body, species: str | None) -> Body:
+    """`species`' body when it is one of `body`'s class (a subject `calibrate-subject` fitted), else
+    `body`; PipelineError naming the ones there are."""
+    if species is None:
+        return body
+    found = next((b for b in program.bodies if b.name == species), None)
+    if found is None or body.class_name not in found.lineage:
+        names = [b.name for b in program.bodies if body.class_name in b.lineage]
+        hint = did_you_mean(species, names) or f"bodies of {body.class_name}: {', '.join(names)}"
+        raise PipelineError(f"no species `{species}` of {body.class_name}; {hint}")
+    return found
+
+
 def read_rig(tracker: Tracker) -> Rig:
     """The tracker's `calibration`, relative to the file that declares the tracker."""
     if not tracker.calibration:
