@@ -101,3 +101,20 @@ def test_kept_tokens_are_undone_on_refusal() -> None:
     with pytest.raises(UnexpectedInput):
         tree_and_tokens("class c {\n  segment s parent root length 1cm\n  segment }\n", keep)
     assert [str(t) for t in keep][:4] == ["class", "c", "{", "\n  "]
+
+
+def test_same_tokens_is_a_parse_without_the_parser() -> None:
+    """`same_tokens` accepts a text that re-lexes, state by state, to the same tokens (separators
+    may differ: a `;` for a newline, more blank lines, comments moved), and refuses any other."""
+    text = "class c {\n  segment s parent root length 1cm ; segment t parent s length 2cm\n}\n"
+    keep: list[Token] = []
+    states: list[int] = []
+    assert driver().parse(text, keep, states) is not None and len(states) == len(keep)
+    same = driver().same_tokens
+    assert same("class  c {\n\n  segment s parent root   length 1cm\n  segment t parent s length 2cm # x\n}\n",
+                keep, states, "_SEP")
+    assert not same(text.replace("length 2cm", "length 3cm"), keep, states, "_SEP")
+    assert not same(text.replace("parent s", "parent root"), keep, states, "_SEP")
+    assert not same(text + "class d {}\n", keep, states, "_SEP")
+    assert not same(text.replace("}\n", ""), keep, states, "_SEP")
+    assert not same(text.replace(" ; ", " "), keep, states, "_SEP")  # a separator lost: two statements run on

@@ -20,7 +20,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.format.align import render
 from marionette_lang.format.layout import Layout
 from marionette_lang.format.model import SEP, build, tokens_and_tree
-from marionette_lang.grammar import comments, parse
+from marionette_lang.grammar import comments, driver, parse
 
 __all__ = ["FormatError", "FormatterBug", "format_source"]
 
@@ -48,14 +48,15 @@ def format_source(text: str, path: str = "<string>") -> str:
 
 def _format(text: str, path: str) -> str:
     text = text.removeprefix("\ufeff").replace("\r\n", "\n").replace("\r", "\n")
+    states: list[int] = []
     try:
-        toks, tree = tokens_and_tree(None, text)
+        toks, tree = tokens_and_tree(None, text, states)
     except UnexpectedInput:
         diags = Diagnostics(sources={path: text})
         parse(text, path, diags)  # the parser's own report, as `check` prints it
         raise FormatError(diags) from None
     out = format_parsed(text, toks, tree)
-    _same_meaning(text, toks, tree, out)
+    _same_meaning(text, toks, tree, out, states)
     return out
 
 
@@ -64,8 +65,14 @@ def format_parsed(text: str, toks: list[Token], tree: Tree) -> str:
     return render(Layout(build(text, toks, tree)).file())
 
 
-def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str) -> None:
+def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str, states: list[int] | None = None) -> None:
     if out == text:  # already formatted (as `fmt --check` mostly finds): the same text means the same
+        return
+    fast = driver()
+    if states and fast is not None and fast.same_tokens(out, toks, states, SEP):
+        # The same tokens, lexed as the parse lexed them: the same parse, so the same tree and words
+        # (grammar/drive.py `same_tokens`); only the comments are left to compare.
+        _same_comments(text, out)
         return
     try:
         toks2, tree2 = tokens_and_tree(None, out)
@@ -73,6 +80,10 @@ def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str) -> None:
         raise FormatterBug(f"the formatted text does not parse: {exc}") from None
     if not _same_tree(tree2, tree) or any(a != b for a, b in zip_longest(_words(toks2), _words(toks))):
         raise FormatterBug("the formatted text means something else than the input")
+    _same_comments(text, out)
+
+
+def _same_comments(text: str, out: str) -> None:
     if [c.text.rstrip() for c in comments(out)] != [c.text.rstrip() for c in comments(text)]:
         raise FormatterBug("the formatted text lost or reordered a comment")
 

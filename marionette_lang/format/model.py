@@ -75,15 +75,16 @@ class Source:
         return bisect_left(self.breaks, hi) > bisect_left(self.breaks, lo)
 
 
-def tokens_and_tree(lark: Lark | None, text: str) -> tuple[list[Token], Tree]:
+def tokens_and_tree(lark: Lark | None, text: str, states: list[int] | None = None) -> tuple[list[Token], Tree]:
     """Parse `text`, keeping every token the lexer produced (lark's exceptions propagate):
-    with the project's parser (its fast driver) when `lark` is None, else with `lark`."""
+    with the project's parser (its fast driver) when `lark` is None, else with `lark`. `states`
+    gets the state each token was lexed in when the driver parsed it (else stays empty)."""
     if lark is not None:
         interactive = lark.parse_interactive(text)
         toks = list(interactive.iter_parse())
         return toks, interactive.feed_eof()
     kept: list[Token] = []
-    tree = tree_and_tokens(text, kept)
+    tree = tree_and_tokens(text, kept, states)
     return kept, tree
 
 

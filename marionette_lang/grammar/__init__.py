@@ -236,18 +236,20 @@ def driver() -> Driver | None:
     return fast if probe is not None and probe == lark.parse(_PROBE) else None
 
 
-def tree_and_tokens(text: str, keep: list[Token] | None = None) -> Tree:
+def tree_and_tokens(text: str, keep: list[Token] | None = None, states: list[int] | None = None) -> Tree:
     """The parse tree of `text` (lark's exceptions propagate), and with `keep` every token the
-    parser was fed. The driver runs first; lark itself parses only what the driver refused,
-    to raise the error the diagnostics are made from."""
+    parser was fed (and with `states` the driver's state for each). The driver runs first; lark
+    itself parses only what the driver refused, to raise the error the diagnostics are made from."""
     fast = driver()
     if fast is not None:
         start = len(keep) if keep is not None else 0
-        tree = fast.parse(text, keep)
+        tree = fast.parse(text, keep, states)
         if tree is not None:
             return tree
         if keep is not None:
             del keep[start:]
+        if states is not None:
+            states.clear()
     if keep is None:
         return parser().parse(text)
     interactive = parser().parse_interactive(text)

@@ -76,9 +76,10 @@ class Driver:
         self._tables: dict[int, _Lexer] = {}
         self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
 
-    def parse(self, text: str, keep: list[Token] | None = None) -> Any:
+    def parse(self, text: str, keep: list[Token] | None = None, lexed: list[int] | None = None) -> Any:
         """The tree lark's `parse(text)` gives, or None where lark would raise. With `keep`,
-        every token the parser was fed is appended to it (as lark's `iter_parse` yields them)."""
+        every token the parser was fed is appended to it (as lark's `iter_parse` yields them), and
+        with `lexed` the parser state each was lexed in (for `same_tokens`)."""
         states, lexers = self._states, self._lexers
         state = self._start
         state_stack = [state]
@@ -120,6 +121,8 @@ class Driver:
                 pos = end
                 if keep is not None:
                     keep.append(tok)
+                    if lexed is not None:
+                        lexed.append(state)
             else:  # the end of input: reduce until the start symbol is accepted
                 type_, tok = "$END", None
             while True:
@@ -153,3 +156,38 @@ class Driver:
             tables = self._tables[id(lexer)] = _lexer_tables(lexer)
         self._lexers[state] = tables
         return tables
+
+    def same_tokens(self, text: str, tokens: list[Token], states: list[int], loose: str) -> bool:
+        """Whether `text` lexes, state by state as `tokens` were lexed (`states` from `parse`), into
+        tokens of the same types and texts, `loose` type's texts aside. Then the parser, fed the same
+        types, goes through the same states, so its contextual lexer picks these very lexers: `text`
+        parses to the tree `tokens` made (their `loose` tokens, separators, are not in trees). A
+        lexing pass instead of a parse: `fmt`'s check that the layout kept the meaning."""
+        lexers, pos, n, k, count = self._lexers, 0, len(text), 0, len(tokens)
+        while pos < n:
+            if k == count:
+                return False
+            state = states[k]
+            lexer = lexers.get(state)
+            if lexer is None:
+                lexer = self._lexer(state)
+            mres, keywords, ignore, _ = lexer
+            for mre in mres:
+                m = mre.match(text, pos)
+                if m is not None:
+                    break
+            else:
+                return False
+            type_ = m.lastgroup
+            pos = m.end()
+            if type_ in ignore:
+                continue
+            value = m.group(0)
+            table = keywords.get(type_)
+            if table is not None:
+                type_ = table.get(value, type_)
+            want = tokens[k]
+            if type_ != want.type or (type_ != loose and value != want.value):
+                return False
+            k += 1
+        return k == count
