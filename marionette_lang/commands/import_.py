@@ -8,19 +8,27 @@ none may be read-only without --force."""
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from marionette_lang.commands.options import Parser, bvh_conventions, force, refused, source_and_output
 
 NAME = "import"
-HELP = "BVH motion to a class and a take; C3D or TRC markers to a take"
+HELP = "BVH to a class and take, or onto a declared one; C3D/TRC markers to a take"
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:
     formats = parser.add_subparsers(dest="format", required=True, parser_class=Parser)
-    bvh = formats.add_parser("bvh", help="write OUT.mar (a class and a scene) and its take OUT.npz")
+    bvh = formats.add_parser("bvh", help="write OUT.mar (a class and a scene, or with --onto a scene of that "
+                             "class) and its take OUT.npz")
     source_and_output(bvh, ".mar")
     bvh_conventions(bvh)
+    bvh.add_argument("--onto", metavar="CLASS",
+                     help="retarget onto a declared class: std.MODULE or FILE.mar, then :NAME for one of its "
+                          "classes or species (std.human, std.human:female_50, figures.mar:robot)")
+    bvh.add_argument("--species", metavar="S", help="with --onto: a species of that class (female_50)")
+    bvh.add_argument("--map", metavar="MAP", help="with --onto: a name map, MAP.toml or a built-in one "
+                     "(cmu, cmu-motionbuilder, mixamo; default: the first that fits the file)")
     force(bvh)
     for name, what in (("c3d", "C3D"), ("trc", "TRC (OpenSim's text format)")):
         markers = formats.add_parser(name, help=f"write the markers of a {what} file as a points take OUT.npz")
@@ -46,6 +54,14 @@ def run(args: argparse.Namespace) -> int:
 
     if refused(outputs(args), [args.file], args):
         return Exit.INPUT_ERROR
+    if args.format == "bvh" and (args.onto is not None or args.species is not None or args.map is not None):
+        from marionette_lang.interchange.retarget_import import import_onto
+
+        if args.onto is None:
+            print("marionette: error: --species and --map go with --onto CLASS", file=sys.stderr)
+            return Exit.USAGE
+        return import_onto(args.file, args.output, args.onto, species=args.species, map_file=args.map,
+                           length_unit=args.length_unit, up=args.up, scale=args.scale)
     if args.format == "bvh":
         from marionette_lang.interchange.bvh_import import import_bvh
 
