@@ -38,7 +38,7 @@ def retarget(tmp_path: Path, *args: str, bvh: Path = CMU) -> tuple[Figure, Path]
     assert main(["import", "bvh", str(bvh), "-o", str(mar), *CMU_ARGS, *args]) == 0
     diags = Diagnostics()
     program = compile_path(mar, diags)
-    assert program is not None, diags.render_all() if hasattr(diags, "render_all") else diags.items
+    assert program is not None, [d.message for d in diags.items]
     return program.scenes[0].figures[0], mar
 
 
@@ -140,7 +140,7 @@ def test_other_namings_pick_their_map(tmp_path: Path) -> None:
                      "Neck": "Neck1", "LeftCollar": "LeftShoulder", "LeftShoulder": "LeftArm",
                      "LeftElbow": "LeftForeArm", "LeftWrist": "LeftHand", "lhand": "LeftFingerBase",
                      "LFingers": "LeftHandIndex1"}
-    pairs = {**{k: v for k, v in motionbuilder.items()},
+    pairs = {**motionbuilder,
              **{k.replace("Left", "Right"): v.replace("Left", "Right") for k, v in motionbuilder.items()
                 if "Left" in k}, "rhand": "RightFingerBase", "RFingers": "RightHandIndex1"}
     renamed = _rename(text, pairs)
