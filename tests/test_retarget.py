@@ -109,27 +109,38 @@ def test_cmu_onto_female_50(tmp_path: Path, cmu: Ref, capsys: pytest.CaptureFixt
         assert np.abs(sole[down]).max() <= 0.02
 
 
-def test_ranges_are_what_holds_them(cmu: Ref) -> None:
-    """The same retarget through the API with std.human's ranges opened (its fixed axes kept): every
-    segment, the held ones too, follows its bone within 3 degrees, so HELD is the class's doing."""
-    from marionette_lang.interchange.bvh import parse_bvh
-    from marionette_lang.interchange.bvh_import import convert
-    from marionette_lang.interchange.retarget import retarget as fit
-    from marionette_lang.interchange.retarget_import import choose_map, find_target, source_body
+def test_ignore_limits_follows_every_bone(tmp_path: Path, cmu: Ref, capsys: pytest.CaptureFixture[str]) -> None:
+    """`--ignore-limits`: the take follows every mapped bone within 3 degrees (median over frames), the
+    HELD ones too, so HELD is the class's ranges' doing; its stance feet stay within 2 cm of the ground.
+    The take is posed here with the runtime's forward kinematics as written: it is past std.human's
+    ranges, so a scene plays it only with --clamp."""
+    from marionette_lang.core.take import load_take
+    from marionette_lang.interchange.retarget_import import find_target
+    from marionette_lang.runtime.solve import body_model
 
-    diags = Diagnostics()
-    target = find_target("std.human:female_50", None, Path("x.mar"), diags)
+    mar = tmp_path / "free.mar"
+    assert main(["import", "bvh", str(CMU), "-o", str(mar), *CMU_ARGS, "--onto", "std.human", "--species",
+                 "female_50", "--ignore-limits"]) == 0
+    capsys.readouterr()
+    take = load_take(tmp_path / "free.npz")
+    assert take.meta["retarget_limits"] == "ignored" and take.angles is not None and take.root_at is not None
+    target = find_target("std.human:female_50", None, mar, Diagnostics())
     assert target is not None
-    bvh = parse_bvh(CMU.read_bytes(), str(CMU))
-    imp = convert(bvh, "x", UNIT, "y")
-    chosen = choose_map(None, bvh, imp, target.body, diags)
-    assert chosen is not None
-    _, (links, root) = chosen
     body = target.body
-    opened = tuple(tuple(r if r is None or r[0] == r[1] else None for r in s.limits) for s in body.segments)
-    done = fit(source_body(imp), imp.take.angles, imp.take.root_at, body, links, root, imp.take.fps, limits=opened)
-    print("\nranges opened:", {k: round(v, 2) for k, v in done.errors.items()})
-    assert all(v <= 3.0 for v in done.errors.values()), done.errors
+    m = body_model.model(body)
+    rot, origin, _ = body_model.frames(m, body_model.pack(m, take.angles, take.root_at))
+    lengths = np.array([seg.length for seg in body.segments])
+    start, end = origin, origin + rot[..., 2] * lengths[:, None]
+    errors = direction_errors(cmu, body, start, end, BONES)
+    print("\n--ignore-limits, median direction error per segment (deg):", {k: round(v, 2) for k, v in errors.items()})
+    assert all(v <= 3.0 for v in errors.values()), errors
+    leg = np.linalg.norm(cmu.points["LeftKnee"][0] - cmu.points["LeftHip"][0]) + np.linalg.norm(
+        cmu.points["LeftAnkle"][0] - cmu.points["LeftKnee"][0])
+    for side, s_ in (("left", "Left"), ("right", "Right")):
+        f = body.index(f"{side}_foot")
+        down = stance(cmu, (f"{s_}Ankle", f"{s_}Toe/end"), leg)
+        sole = np.minimum(start[:, f, 2], end[:, f, 2]) - body.segments[f].radius
+        assert np.abs(sole[down]).max() <= 0.02
 
 
 def test_other_namings_pick_their_map(tmp_path: Path) -> None:

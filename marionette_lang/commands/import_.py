@@ -29,6 +29,10 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     bvh.add_argument("--species", metavar="S", help="with --onto: a species of that class (female_50)")
     bvh.add_argument("--map", metavar="MAP", help="with --onto: a name map, MAP.toml or a built-in one "
                      "(cmu, cmu-motionbuilder, mixamo; default: the first that fits the file)")
+    bvh.add_argument("--ignore-limits", action="store_true",
+                     help="with --onto: follow the BVH's bones even past the class's joint ranges (its fixed "
+                          "axes and locks kept); the take then plays with compile --clamp, or on a class "
+                          "whose ranges allow it")
     force(bvh)
     for name, what in (("c3d", "C3D"), ("trc", "TRC (OpenSim's text format)")):
         markers = formats.add_parser(name, help=f"write the markers of a {what} file as a points take OUT.npz")
@@ -54,14 +58,16 @@ def run(args: argparse.Namespace) -> int:
 
     if refused(outputs(args), [args.file], args):
         return Exit.INPUT_ERROR
-    if args.format == "bvh" and (args.onto is not None or args.species is not None or args.map is not None):
+    if args.format == "bvh" and (args.onto is not None or args.species is not None or args.map is not None
+                                 or args.ignore_limits):
         from marionette_lang.interchange.retarget_import import import_onto
 
         if args.onto is None:
-            print("marionette: error: --species and --map go with --onto CLASS", file=sys.stderr)
+            print("marionette: error: --species, --map and --ignore-limits go with --onto CLASS", file=sys.stderr)
             return Exit.USAGE
         return import_onto(args.file, args.output, args.onto, species=args.species, map_file=args.map,
-                           length_unit=args.length_unit, up=args.up, scale=args.scale)
+                           length_unit=args.length_unit, up=args.up, scale=args.scale,
+                           ignore_limits=args.ignore_limits)
     if args.format == "bvh":
         from marionette_lang.interchange.bvh_import import import_bvh
 

@@ -96,6 +96,11 @@ def find_target(onto: str, species: str | None, out: Path, diags: Diagnostics) -
     return Target(body, use)
 
 
+def open_ranges(body: Body) -> tuple[tuple[tuple[float, float] | None, ...], ...]:
+    """The class's limits with every range opened and every fixed axis kept: what `--ignore-limits` fits."""
+    return tuple(tuple(r if r is None or r[0] == r[1] else None for r in s.limits) for s in body.segments)
+
+
 def source_body(imp: Imported) -> Body:
     """The BVH's own class as a Body, for forward kinematics of its joints."""
     segs = tuple(Segment(s.name, s.parent, s.length, 0.0, tuple(float(a) * DEG for a in s.rest),  # type: ignore[arg-type]
@@ -193,8 +198,9 @@ def choose_map(given: str | None, bvh: Bvh, imp: Imported, body: Body,
 
 
 def import_onto(src: Path, output: Path | None, onto: str, *, species: str | None = None, map_file: str | None = None,
-                length_unit: str = "cm", up: str = "y", scale: float = 1.0) -> int:
-    """`import bvh FILE --onto ...`: write OUT.mar and the retargeted take OUT.npz; 0 written, 1 bad input."""
+                length_unit: str = "cm", up: str = "y", scale: float = 1.0, ignore_limits: bool = False) -> int:
+    """`import bvh FILE --onto ...`: write OUT.mar and the retargeted take OUT.npz; 0 written, 1 bad input.
+    With `ignore_limits` the fit follows the bones past the class's ranges (fixed axes kept)."""
     diags = Diagnostics()
     out = output_path(output, src, ".mar", diags)
     target = find_target(onto, species, out, diags) if out is not None else None
@@ -217,9 +223,11 @@ def import_onto(src: Path, output: Path | None, onto: str, *, species: str | Non
     bone_map, (links, root) = chosen
     body = target.body
     assert imp.take.angles is not None and imp.take.root_at is not None
-    done = retarget(source_body(imp), imp.take.angles, imp.take.root_at, body, links, root, imp.take.fps)
+    limits = open_ranges(body) if ignore_limits else None
+    done = retarget(source_body(imp), imp.take.angles, imp.take.root_at, body, links, root, imp.take.fps, limits)
     take_path = out.with_name(f"{out.stem}.npz")
     meta = {"retarget_map": bone_map.name, "retarget_scale": repr(done.scale), "bvh_up": up,
+            "retarget_limits": "ignored" if ignore_limits else "kept",
             "bvh_metres_per_unit": repr(UNITS[length_unit] * scale)}
     save_take(take_path, Take("angles", imp.take.fps, body.names, body.class_name, done.angles, done.root_at,
                               source=Path(bvh.path).name, meta=meta))
