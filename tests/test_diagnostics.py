@@ -279,7 +279,9 @@ def test_memory_budget_is_configurable(tmp_path: Path, capsys: pytest.CaptureFix
     out = tmp_path / "small.usda"
     args = ["compile", "memory_budget_small.mar", "-o", str(out)]  # its `# args:` would set 100000
     status, err = compile_([*args, "--memory-budget", str(700 * 1024)], capsys)
-    assert status == 0 and out.exists(), err  # 632.81 KiB fits in 700 KiB
+    assert status == 1 and "5.58 MiB with its 20,000 cloud points over 1 figure," in err, err  # the cloud counts
+    status, err = compile_([*args, "--memory-budget", str(6 * 1024**2)], capsys)
+    assert status == 0 and out.exists(), err  # 632.81 KiB of arrays and 5 MiB of cloud fit in 6 MiB
     out.unlink()
     status, err = compile_(args, capsys)  # the default budget, 2 GiB
     assert status == 0 and out.exists(), err

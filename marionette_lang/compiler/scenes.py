@@ -178,9 +178,10 @@ class Scenes:
             return False
         clouds = budget.cloud_bytes(points)
         if need + paths + clouds > self.budget and not self.styles.over_cap:
+            plural = "s" * (len(figures) != 1)
             self.diags.error("E052", f"scene `{name}` needs about {budget.size(need + paths + clouds)} with its "
-                             f"{points:,} cloud points over {len(figures)} figures, over the memory budget of "
-                             f"{budget.size(self.budget)}", decl.span,
+                             f"{points:,} cloud points over {len(figures)} figure{plural}, over the memory budget "
+                             f"of {budget.size(self.budget)}", decl.span,
                              "lower `points` in `style cloud`, shorten `frames`, or " + hint)
             return False
         return True
