@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt
 
 import marionette_lang
 from marionette_lang.cli import main as cli_main
@@ -187,6 +187,7 @@ class CameraSrc:
     name: str
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
+    viewbox: tuple[float, float, float] = (0.1, 100.0, 0.0828)  # near, far, size: docs/language.md's default
 
 
 @dataclass
@@ -271,6 +272,9 @@ class Source:
                     lon, lat, r = parts.get("lon", 0.0), parts.get("lat", 0.0), parts["radius"]
                     eye = (r * math.cos(lat) * math.cos(lon), r * math.cos(lat) * math.sin(lon), r * math.sin(lat))
                     scene.cameras.append(CameraSrc(w[1], eye, (0.0, 0.0, 0.0)))
+                for s in (st.block or [])[1:]:
+                    if s.words[0] == "viewbox":
+                        scene.cameras[-1].viewbox = tuple(num(t, "length") for t in s.words[1:4])  # type: ignore[assignment]
         return scene
 
     # -- bodies (SPEC section 2) ----------------------------------------------------------------
@@ -534,7 +538,7 @@ class Compiled:
 # pose extending another, a script without `fps` (the scene's), one at half the scene's rate, a
 # single-key script, `key` without `then`, plays written out of order, a figure without plays, a
 # scene starting at frame 5, a large root swing (quaternion sign continuity), a camera looking
-# straight down.
+# straight down, a camera with a viewbox.
 SYNTHETIC = {
     "parts/arm.mar": """
 class arm {
@@ -585,7 +589,7 @@ scene lab {
   figure b : long_arm { at -1m 0m 0.5m; facing 200deg; play one from 0 }
   figure c : arm { }
   camera top { from 0m 0m 10m look at 0m 0m 0m }
-  camera low { from 3m -4m 0.5m look at 1m 1m 1m }
+  camera low { from 3m -4m 0.5m look at 1m 1m 1m; viewbox 0.5m 50m 1m }
 }
 """,
 }
@@ -1109,6 +1113,24 @@ def test_cameras_look_from_eye_to_target(compiled: Compiled) -> None:
         assert np.allclose(frustum.ComputeViewDirection(), view, atol=1e-9)
         up = np.array(frustum.ComputeUpVector())
         assert abs(up @ view) < 1e-9
+
+
+def test_camera_lens_in_tenths_of_a_unit_and_viewbox(compiled: Compiled) -> None:
+    """SPEC section 6: a 50 mm lens, written in USD's tenths of a scene unit; the field of view
+    and clipping are the source's viewbox, at the renders' 4:3."""
+    stage = open_stage(compiled)
+    mm = 100.0 * UsdGeom.GetStageMetersPerUnit(stage)  # millimetres per tenth of a scene unit
+    for cam in compiled.ref.scene.cameras:
+        near, far, size = cam.viewbox
+        gf = UsdGeom.Camera(stage.GetPrimAtPath(f"/{compiled.ref.scene.name}/{cam.name}")).GetCamera(
+            Usd.TimeCode.Default())
+        assert math.isclose(gf.focalLength * mm, 50.0, rel_tol=1e-6), f"{cam.name}: a {gf.focalLength * mm} mm lens"
+        assert math.isclose(gf.verticalAperture * mm, 50.0 * size / near, rel_tol=1e-6)
+        vertical = math.degrees(2.0 * math.atan(size / 2.0 / near))
+        assert math.isclose(gf.GetFieldOfView(Gf.Camera.FOVVertical), vertical, rel_tol=1e-6), cam.name
+        assert math.isclose(gf.aspectRatio, 4.0 / 3.0, rel_tol=1e-6)
+        assert math.isclose(gf.clippingRange.min, near, rel_tol=1e-6)
+        assert math.isclose(gf.clippingRange.max, far, rel_tol=1e-6)
 
 
 def test_hand_computed_globe_camera(example_stage) -> None:

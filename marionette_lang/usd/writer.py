@@ -21,7 +21,10 @@ from marionette_lang.runtime.fk import placement_matrix
 from marionette_lang.usd.arrays import FigureArrays, figure_arrays
 from marionette_lang.usd.specs import attr
 
-CAMERA_FOCAL_LENGTH = 50.0  # any value works: only aperture / focal length matters
+METERS_PER_UNIT = 1.0
+# The lens a user reads in Blender or usdview. Only aperture / focal length sets the field of view,
+# but depth of field and the lens shown use the values themselves (SPEC section 6).
+CAMERA_LENS_MM = 50.0
 FORMATS = {".usda": "usda", ".usdc": "usdc", ".usd": "usdc"}
 _counter = itertools.count()
 
@@ -87,14 +90,21 @@ def _samples(layer: Sdf.Layer, path: Sdf.Path, times: list[float], values: Itera
         set_sample(path, t, value)
 
 
+def tenths_of_unit(mm: float) -> float:
+    """Millimetres in USD's unit for lens and filmback values, a tenth of a scene unit
+    (UsdGeomCamera "Units"): at metersPerUnit 1 a 50 mm lens is 0.5."""
+    return mm / (1000.0 * METERS_PER_UNIT / 10.0)
+
+
 def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
     prim = Sdf.PrimSpec(parent, camera.name, Sdf.SpecifierDef, "Camera")
     _xform(prim, look_at(camera.eye, camera.target))
     attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
     # The thesis's viewbox: clipping at NEAR and FAR, a window SIZE high at distance NEAR. USD
     # gives the field of view as aperture / focal length; the aspect is the 4:3 of the renders.
-    vertical = CAMERA_FOCAL_LENGTH * camera.size / camera.near
-    attr(prim, "focalLength", Sdf.ValueTypeNames.Float, CAMERA_FOCAL_LENGTH)
+    focal = tenths_of_unit(CAMERA_LENS_MM)
+    vertical = focal * camera.size / camera.near
+    attr(prim, "focalLength", Sdf.ValueTypeNames.Float, focal)
     attr(prim, "verticalAperture", Sdf.ValueTypeNames.Float, vertical)
     attr(prim, "horizontalAperture", Sdf.ValueTypeNames.Float, vertical * 4.0 / 3.0)
     attr(prim, "clippingRange", Sdf.ValueTypeNames.Float2, Gf.Vec2f(camera.near, camera.far))
@@ -109,7 +119,7 @@ def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake
     with Sdf.ChangeBlock():
         root = layer.pseudoRoot
         root.SetInfo(UsdGeom.Tokens.upAxis, UsdGeom.Tokens.z)
-        root.SetInfo(UsdGeom.Tokens.metersPerUnit, 1.0)
+        root.SetInfo(UsdGeom.Tokens.metersPerUnit, METERS_PER_UNIT)
         layer.timeCodesPerSecond = scene.fps
         layer.framesPerSecond = scene.fps
         layer.startTimeCode = float(scene.start)
