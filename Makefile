@@ -3,6 +3,10 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 EXAMPLES := $(wildcard examples/*.mar)
+# Blender as a Python module, in a venv of its own (never with usd-core: both bring a libusd),
+# driven by the tests through subprocess (tests/test_blender.py, docs/usd.md "Blender").
+BLENDER_VENV := .venv-blender
+BPY := bpy==5.0.1
 
 .PHONY: demo test bench lint architecture editors fuzz clean
 
@@ -30,7 +34,13 @@ demo: $(VENV)/.installed
 	done
 	@$(BIN)/marionette render examples/walk.mar -o out/walk.sheet.png --sheet 12 --size 320x240
 
-test: $(VENV)/.installed-test
+$(BLENDER_VENV)/.installed: Makefile
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
+	$(PYTHON) -m venv $(BLENDER_VENV)
+	$(BLENDER_VENV)/bin/python -m pip install --quiet '$(BPY)'
+	touch $@
+
+test: $(VENV)/.installed-test $(BLENDER_VENV)/.installed
 	$(BIN)/ruff check marionette_lang tests bench
 	$(BIN)/python -m pytest -q
 
@@ -53,4 +63,4 @@ editors: $(VENV)/.installed  # rewrite the TextMate grammars in editors/textmate
 	$(BIN)/python -m marionette_lang.highlight.textmate
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) $(BLENDER_VENV) out .pytest_cache

@@ -1,0 +1,92 @@
+"""What Blender sees in USD files, as JSON: run by `.venv-blender/bin/python` (the `bpy` module,
+kept apart from usd-core), never imported by pytest. tests/test_blender.py drives it.
+
+    blender_probe.py REQUEST.json OUT.json
+
+REQUEST is {"addon": path of editors/blender/marionette_usd.py, "files": [{"path", "frames"}]}.
+Each file is imported into an empty scene through the add-on's `import_stage`; at each frame
+every armature's pose-bone heads (armature space), every point cloud's and curves object's
+evaluated positions (object space) and every object's world matrix are read back, with the
+cameras' lens values and the scene's rate and range. Objects are keyed by USD prim path: the
+names up the parent chain, less Blender's `.001` suffixes (a USD prim name has no dot).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import bpy
+
+
+def _path(obj: bpy.types.Object) -> str:
+    names = []
+    while obj is not None:
+        names.append(re.sub(r"\.\d+$", "", obj.name))
+        obj = obj.parent
+    return "/" + "/".join(reversed(names))
+
+
+def _matrix(m: object) -> list[list[float]]:
+    return [list(row) for row in m]
+
+
+def _positions(ev: bpy.types.Object) -> list[float]:
+    attr = ev.data.attributes["position"]
+    flat = [0.0] * (3 * len(attr.data))
+    attr.data.foreach_get("vector", flat)
+    return flat
+
+
+def _probe(addon: object, path: str, frames: list[int]) -> dict[str, object]:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    start = time.perf_counter()
+    result = addon.import_stage(path)
+    import_ms = (time.perf_counter() - start) * 1000.0
+    scene = bpy.context.scene
+    objects: dict[str, dict[str, object]] = {}
+    for obj in scene.objects:
+        entry: dict[str, object] = {"type": obj.type, "name": obj.name, "world": []}
+        if obj.type == "ARMATURE":
+            entry["bones"] = [b.name for b in obj.pose.bones]
+            entry["heads"] = []
+        elif obj.type in ("POINTCLOUD", "CURVES"):
+            entry["points"] = []
+        elif obj.type == "CAMERA":
+            cam = obj.data
+            entry.update(lens=cam.lens, lens_unit=cam.lens_unit, sensor_width=cam.sensor_width,
+                         sensor_height=cam.sensor_height, sensor_fit=cam.sensor_fit, clip_start=cam.clip_start,
+                         clip_end=cam.clip_end, angle_x=cam.angle_x, angle_y=cam.angle_y, projection=cam.type)
+        objects[_path(obj)] = entry
+    for frame in frames:
+        scene.frame_set(frame)
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        for obj in scene.objects:
+            entry = objects[_path(obj)]
+            ev = obj.evaluated_get(depsgraph)
+            entry["world"].append(_matrix(ev.matrix_world))
+            if obj.type == "ARMATURE":
+                entry["heads"].append([list(pb.head) for pb in ev.pose.bones])
+            elif obj.type in ("POINTCLOUD", "CURVES"):
+                entry["points"].append(_positions(ev))
+    return {"path": path, "result": sorted(result), "import_ms": import_ms, "fps": scene.render.fps,
+            "fps_base": scene.render.fps_base, "frame_start": scene.frame_start, "frame_end": scene.frame_end,
+            "frames": frames, "objects": objects, "blender": bpy.app.version_string}
+
+
+def main(request_path: str, out_path: str) -> None:
+    request = json.loads(Path(request_path).read_text(encoding="utf-8"))
+    spec = importlib.util.spec_from_file_location("marionette_usd", request["addon"])
+    addon = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(addon)
+    addon.register()
+    out = [_probe(addon, f["path"], f["frames"]) for f in request["files"]]
+    Path(out_path).write_text(json.dumps(out), encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:3])
