@@ -82,6 +82,20 @@ def stance(ref: Ref, foot: tuple[str, str], leg: float) -> np.ndarray:
     return np.array(flags)
 
 
+def grounded(cmu: Ref, body: Body, start: np.ndarray, end: np.ndarray) -> None:
+    """Each foot, in the frames the source stands on it, has its sole within 2 cm of the ground."""
+    leg = np.linalg.norm(cmu.points["LeftKnee"][0] - cmu.points["LeftHip"][0]) + np.linalg.norm(
+        cmu.points["LeftAnkle"][0] - cmu.points["LeftKnee"][0])
+    for side, s in (("left", "Left"), ("right", "Right")):
+        f = body.index(f"{side}_foot")
+        down = stance(cmu, (f"{s}Ankle", f"{s}Toe/end"), leg)
+        sole = np.minimum(start[:, f, 2], end[:, f, 2]) - body.segments[f].radius
+        print(f"{side} foot: {down.sum()} stance frames, sole within {np.abs(sole[down]).max() * 100:.2f} cm "
+              f"of the ground (median {np.median(np.abs(sole[down])) * 100:.2f} cm)")
+        assert down.sum() > 300  # the walk stands on each foot most of the time
+        assert np.abs(sole[down]).max() <= 0.02
+
+
 @pytest.fixture(scope="module")
 def cmu() -> Ref:
     return reference(CMU, UNIT)
@@ -97,16 +111,7 @@ def test_cmu_onto_female_50(tmp_path: Path, cmu: Ref, capsys: pytest.CaptureFixt
     print("\nmedian direction error per segment (deg):", {k: round(v, 2) for k, v in errors.items()})
     assert all(v <= 3.0 for k, v in errors.items() if k not in HELD), errors
     assert all(v <= 10.0 for k, v in errors.items() if k in HELD), errors
-    leg = np.linalg.norm(cmu.points["LeftKnee"][0] - cmu.points["LeftHip"][0]) + np.linalg.norm(
-        cmu.points["LeftAnkle"][0] - cmu.points["LeftKnee"][0])
-    for side, s in (("left", "Left"), ("right", "Right")):
-        f = body.index(f"{side}_foot")
-        down = stance(cmu, (f"{s}Ankle", f"{s}Toe/end"), leg)
-        sole = np.minimum(start[:, f, 2], end[:, f, 2]) - body.segments[f].radius
-        print(f"{side} foot: {down.sum()} stance frames, sole within {np.abs(sole[down]).max() * 100:.2f} cm "
-              f"of the ground (median {np.median(np.abs(sole[down])) * 100:.2f} cm)")
-        assert down.sum() > 300  # the walk stands on each foot most of the time
-        assert np.abs(sole[down]).max() <= 0.02
+    grounded(cmu, body, start, end)
 
 
 def test_ignore_limits_follows_every_bone(tmp_path: Path, cmu: Ref, capsys: pytest.CaptureFixture[str]) -> None:
@@ -134,13 +139,7 @@ def test_ignore_limits_follows_every_bone(tmp_path: Path, cmu: Ref, capsys: pyte
     errors = direction_errors(cmu, body, start, end, BONES)
     print("\n--ignore-limits, median direction error per segment (deg):", {k: round(v, 2) for k, v in errors.items()})
     assert all(v <= 3.0 for v in errors.values()), errors
-    leg = np.linalg.norm(cmu.points["LeftKnee"][0] - cmu.points["LeftHip"][0]) + np.linalg.norm(
-        cmu.points["LeftAnkle"][0] - cmu.points["LeftKnee"][0])
-    for side, s_ in (("left", "Left"), ("right", "Right")):
-        f = body.index(f"{side}_foot")
-        down = stance(cmu, (f"{s_}Ankle", f"{s_}Toe/end"), leg)
-        sole = np.minimum(start[:, f, 2], end[:, f, 2]) - body.segments[f].radius
-        assert np.abs(sole[down]).max() <= 0.02
+    grounded(cmu, body, start, end)
 
 
 def test_other_namings_pick_their_map(tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ import re
 import sys
 from pathlib import Path
 
-from marionette_lang.commands.options import force, refused
+from marionette_lang.commands.options import force, load_tracker, refused
 from marionette_lang.core.exits import Exit
 
 NAME = "calibrate-subject"
@@ -54,12 +54,8 @@ def _frames(text: str, count: int) -> list[int] | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from marionette_lang.compiler import compile_path
-    from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.core.ir import RecordingError
     from marionette_lang.core.outputs import write_text_atomic
-    from marionette_lang.tracking import RECORDINGS
-    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker
 
     species = args.species or args.output.stem.replace("-", "_").lower()
     if not _NAME.match(species):
@@ -74,16 +70,10 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INPUT_ERROR
     if refused([args.output], [args.trial, args.file], args):
         return Exit.INPUT_ERROR
-    diags = Diagnostics()
-    program = compile_path(args.file, diags, recordings=RECORDINGS, scenes=False)
-    diags.print()
-    if program is None:
+    loaded = load_tracker(args)
+    if loaded is None:
         return Exit.INPUT_ERROR
-    try:
-        tracker, body = named_tracker(program, args.tracker)
-    except PipelineError as exc:
-        print(f"{args.file}: error: {exc}", file=sys.stderr)
-        return Exit.INPUT_ERROR
+    _, tracker, body = loaded
     if not tracker.markers:
         print(f"{args.file}: error: tracker `{tracker.name}` declares no markers (add `marker NAME on SEGMENT "
               "at X Y Z` lines)", file=sys.stderr)

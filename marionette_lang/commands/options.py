@@ -17,7 +17,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
 
 if TYPE_CHECKING:  # the scene's types import numpy, which `marionette --help` and `new` do without
-    from marionette_lang.core.ir import Scene
+    from marionette_lang.core.ir import Body, Program, Scene, Tracker
 
 OUTSIDE_ROOT_HELP = "let `use` reach files outside the project root (docs/modules.md)"
 FORCE_HELP = "replace an output that is read-only (an input is never replaced)"
@@ -116,3 +116,24 @@ def load_scene(args: argparse.Namespace, diags: Diagnostics) -> Scene | None:
                           max_points=args.max_points, allow_outside_root=args.allow_outside_root,
                           recordings=RECORDINGS)
     return None if loaded is None else loaded[1]
+
+
+def load_tracker(args: argparse.Namespace) -> tuple[Program, Tracker, Body] | None:
+    """`args.file`'s tracker `args.tracker`, the class it is for and the program; None after printing
+    why. Only the tracker and its class are compiled: a scene of the file that plays the very take
+    the command is about to write must not stop it (`solve`, `calibrate-subject`)."""
+    from marionette_lang.compiler import compile_path
+    from marionette_lang.tracking import RECORDINGS
+    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker
+
+    diags = Diagnostics()
+    program = compile_path(args.file, diags, recordings=RECORDINGS, scenes=False)
+    diags.print()
+    if program is None:
+        return None
+    try:
+        tracker, body = named_tracker(program, args.tracker)
+    except PipelineError as exc:
+        print(f"{args.file}: error: {exc}", file=sys.stderr)
+        return None
+    return program, tracker, body

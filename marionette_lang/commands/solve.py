@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from marionette_lang.commands.options import force, refused
+from marionette_lang.commands.options import force, load_tracker, refused
 from marionette_lang.core.exits import Exit
 
 MARKER_FILES = (".c3d", ".trc")  # a lab's markers, solved by the whole-body solver (issue 14)
@@ -46,11 +46,8 @@ def arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from marionette_lang.compiler import compile_path
-    from marionette_lang.core.diagnostics import Diagnostics
     from marionette_lang.core.take import Take, save_take
-    from marionette_lang.tracking import RECORDINGS
-    from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker, process_take, species_body
+    from marionette_lang.tracking.solving.pipeline import PipelineError, process_take, species_body
 
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
@@ -59,15 +56,11 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INPUT_ERROR
     if args.report and _report_refused(args):
         return Exit.INPUT_ERROR
-    diags = Diagnostics()
-    # The tracker and its class are all solve needs: no scene is compiled, so one that plays the
-    # very take this run is about to write does not stop it.
-    program = compile_path(args.file, diags, recordings=RECORDINGS, scenes=False)
-    diags.print()
-    if program is None:
+    loaded = load_tracker(args)
+    if loaded is None:
         return Exit.INPUT_ERROR
+    program, tracker, body = loaded
     try:
-        tracker, body = named_tracker(program, args.tracker)
         body = species_body(program, body, args.species)
     except PipelineError as exc:
         print(f"{args.file}: error: {exc}", file=sys.stderr)
