@@ -111,8 +111,10 @@ def _bend_axis(body: Body, s: int) -> str:
 
 
 def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: Rig, *,
-            passes: int = PASSES, lost: int = 0) -> Processed:
-    """(F, C, 128, 2) codes at `rate` Hz to a solved take (see the module docstring)."""
+            passes: int = PASSES, lost: int = 0, whole_body: bool | None = None) -> Processed:
+    """(F, C, 128, 2) codes at `rate` Hz to a solved take (see the module docstring). `whole_body`
+    None decides by the garment (tracking.solving.sparse); False keeps the per-segment solve, as
+    bench row 5a measures it, True fits every garment as one body."""
     if len(rig.cameras) != codes.shape[1]:
         raise PipelineError(f"the take has {codes.shape[1]} cameras, the rig {len(rig.cameras)}")
     wear = layout(tracker, body)
@@ -126,7 +128,7 @@ def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: R
     radius = np.array([s.radius for s in body.segments])
     offsets = facing_offsets(leds, wear, radius, np.array([c.position for c in rig.cameras]))
     rest = pose(body, np.array([s.rest for s in body.segments])[None], np.array(body.root_at, float)[None])[1]
-    if sparse(tracker, body):  # the per-segment solve would guess: every LED fitted at once (tracking.sparse)
+    if sparse(tracker, body) if whole_body is None else whole_body:  # the per-segment solve would guess
         angles, root_at = fit_garment(tracker, wear, body, leds, rate)
         hidden, points, report = _grouped(leds, wear, angles, root_at, rest, tracker, body, (names, model), rate)
         if hidden.any():  # fitted again, with the gap filler's points for the groups wholly hidden
