@@ -34,6 +34,7 @@ FPS_TARGET = 1_000.0
 RATIO_TARGET = 10.0
 SLICE = 40  # frames the scipy loop runs on
 ROUNDS = 3
+SUBJECT_PER_ROUND = 3
 SOURCE = """marionette 1
 use std.human
 scene walking {
@@ -123,7 +124,9 @@ def run() -> Row:
     subject: list[float] = []
     baseline: list[float] = []
     for _ in range(ROUNDS):
-        subject += measure(lambda: fit_markers(body, mk, observed), 1).samples
+        # three runs of the solver a round (it takes under a second, the loop about two minutes): a neighbour's
+        # burst on this shared machine moved a three-sample median by 15%
+        subject += measure(lambda: fit_markers(body, mk, observed), SUBJECT_PER_ROUND).samples
         baseline += [s * frames / SLICE for s in measure(lambda: scipy_loop(body, mk, part, start), 1).samples]
     st, bt = Timing(tuple(subject)), Timing(tuple(baseline))
     rate = frames / st.median
