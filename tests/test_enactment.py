@@ -164,18 +164,22 @@ class Cable:
             os.close(fd)
 
 
-@pytest.fixture(scope="module")
-def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A project folder: the scene file with the tracker, and the rig calibrated from a pass of the grid."""
-    root = tmp_path_factory.mktemp("enact")
+def make_project(root: Path, scenes: str) -> Path:
+    """A project folder: `scenes.mar` holding `scenes`, and calib/rig.json calibrated from a pass of the grid."""
     (root / "calib").mkdir()
     data, _ = grid_frames(noise=0.5, seed=3)
     batch, _ = decode_all(data)
     observed = grid_observations(batch.codes(), batch.number, len(grid_lights()))
     rig, _ = calibrate(grid_lights(), list(observed), ["left", "right"])
     save_rig(root / "calib" / "rig.json", rig)
-    (root / "scenes.mar").write_text(SOURCE + "\n" + TRACKER)
+    (root / "scenes.mar").write_text(scenes)
     return root
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The scene file with the tracker, and the rig calibrated from a pass of the grid."""
+    return make_project(tmp_path_factory.mktemp("enact"), SOURCE + "\n" + TRACKER)
 
 
 def enact(project: Path, scene: str, name: str, *extra: str) -> dict[str, np.ndarray]:

@@ -12,17 +12,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_enactment import PLAYBACK, SOURCE, Cable, _wait, errors, marionette, usd_joints
+from test_enactment import PLAYBACK, SOURCE, Cable, _wait, errors, make_project, marionette, usd_joints
 
-from marionette_lang.commands.calibrate import grid_observations
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import skeleton
-from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.optics.camera import save_rig
 from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS, PER_GROUP
-from marionette_lang.tracking.simulator.simulate import grid_frames, simulate_frames, tracker_garment
+from marionette_lang.tracking.simulator.simulate import simulate_frames, tracker_garment
 from marionette_lang.tracking.solving.pipeline import process, read_rig, regular
 from marionette_lang.tracking.solving.sparse import sparse
 from marionette_lang.tracking.wire.decode import decode_all
@@ -44,15 +41,7 @@ TRACKERS = (tracker("suit", (), False) + tracker("beltless", ("center_hip",), Tr
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("sparse")
-    (root / "calib").mkdir()
-    data, _ = grid_frames(noise=0.5, seed=3)
-    batch, _ = decode_all(data)
-    observed = grid_observations(batch.codes(), batch.number, len(grid_lights()))
-    rig, _ = calibrate(grid_lights(), list(observed), ["left", "right"])
-    save_rig(root / "calib" / "rig.json", rig)
-    (root / "scenes.mar").write_text(SOURCE + "\n" + TRACKERS)
-    return root
+    return make_project(tmp_path_factory.mktemp("sparse"), SOURCE + "\n" + TRACKERS)
 
 
 def program(project: Path):  # type: ignore[no-untyped-def]
