@@ -201,7 +201,15 @@ def enact(project: Path, scene: str, name: str, *extra: str) -> dict[str, np.nda
         _, status = recorder.communicate(timeout=PATIENCE)
         cable.close()
     assert recorder.returncode == 0, status
-    solved = marionette("solve", take.name, "--tracker", "suit", "scenes.mar", "-o", f"{name}.npz", cwd=project)
+    out, solve_err = solve_and_play(project, take.name, "suit", name, truth)
+    out["status"] = np.array(status + solve_err)
+    return out
+
+
+def solve_and_play(project: Path, take: str, suit: str, name: str, truth: Path) -> tuple[dict, str]:
+    """`solve` the recorded take, play the angles in a scene, compile it, and read the USD joints back
+    beside the simulator's truth; the dict and solve's stderr."""
+    solved = marionette("solve", take, "--tracker", suit, "scenes.mar", "-o", f"{name}.npz", cwd=project)
     assert solved.returncode == 0, solved.stderr
     (project / f"{name}.play.mar").write_text(PLAYBACK.format(source="scenes.mar", take=f"{name}.npz"))
     compiled = marionette("compile", f"{name}.play.mar", "-o", f"{name}.usda", cwd=project)
@@ -209,8 +217,7 @@ def enact(project: Path, scene: str, name: str, *extra: str) -> dict[str, np.nda
     out = dict(np.load(truth))
     out["usd"] = usd_joints(project / f"{name}.usda", list(out["joint_paths"]))
     out["solved"] = np.load(project / f"{name}.npz")["angles"]
-    out["status"] = np.array(status + solved.stderr)
-    return out
+    return out, solved.stderr
 
 
 def _wait(condition, what: str) -> None:  # type: ignore[no-untyped-def]

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_enactment import PLAYBACK, SOURCE, Cable, _wait, errors, make_project, marionette, usd_joints
+from test_enactment import SOURCE, Cable, _wait, errors, make_project, marionette, solve_and_play
 
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
@@ -70,15 +70,7 @@ def enact(project: Path, suit: str, name: str, *extra: str) -> dict[str, np.ndar
         _, status = recorder.communicate(timeout=120)
         cable.close()
     assert recorder.returncode == 0, status
-    solved = marionette("solve", take.name, "--tracker", suit, "scenes.mar", "-o", f"{name}.npz", cwd=project)
-    assert solved.returncode == 0, solved.stderr
-    (project / f"{name}.play.mar").write_text(PLAYBACK.format(source="scenes.mar", take=f"{name}.npz"))
-    compiled = marionette("compile", f"{name}.play.mar", "-o", f"{name}.usda", cwd=project)
-    assert compiled.returncode == 0, compiled.stdout + compiled.stderr
-    out = dict(np.load(truth))
-    out["usd"] = usd_joints(project / f"{name}.usda", list(out["joint_paths"]))
-    out["solved"] = np.load(project / f"{name}.npz")["angles"]
-    return out
+    return solve_and_play(project, take.name, suit, name, truth)[0]
 
 
 def joint_rms(run: dict[str, np.ndarray], joint: str) -> float:

@@ -15,9 +15,14 @@ import argparse
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from marionette_lang.commands.options import force, load_tracker, refused
 from marionette_lang.core.exits import Exit
+
+if TYPE_CHECKING:  # numpy and the solver are imported by `run`, not by `marionette --help`
+    from marionette_lang.core.ir import Body, Tracker
+    from marionette_lang.runtime.solve.subject import SubjectFit
 
 NAME = "calibrate-subject"
 HELP = "fit a subject's segment lengths and marker offsets to a lab's trial, written as a species"
@@ -90,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     return Exit.OK
 
 
-def _calibrated(args: argparse.Namespace, tracker, body, species: str):  # type: ignore[no-untyped-def]
+def _calibrated(args: argparse.Namespace, tracker: Tracker, body: Body, species: str) -> tuple[str, SubjectFit]:
     """The subject's source text and its fit; RecordingError on a trial that cannot be used."""
     import numpy as np
 
