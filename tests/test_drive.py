@@ -4,6 +4,7 @@ same positions, the same trees with the same positions, and a refusal exactly wh
 from __future__ import annotations
 
 import random
+import re
 from pathlib import Path
 
 import pytest
@@ -118,3 +119,53 @@ def test_same_tokens_is_a_parse_without_the_parser() -> None:
     assert not same(text + "class d {}\n", keep, states, "_SEP")
     assert not same(text.replace("}\n", ""), keep, states, "_SEP")
     assert not same(text.replace(" ; ", " "), keep, states, "_SEP")  # a separator lost: two statements run on
+
+
+def test_may_start_with_reads_patterns_and_stays_conservative() -> None:
+    from marionette_lang.grammar.firsts import may_start_with
+
+    assert may_start_with(r"[a-z_][a-z0-9_]*", 0, "a") and not may_start_with(r"[a-z_][a-z0-9_]*", 0, " ")
+    sep = r"(?:(?:#[^\n]*)?(?:\r?\n|;)[ \t]*)+"
+    assert may_start_with(sep, 0, "#") and may_start_with(sep, 0, ";") and may_start_with(sep, 0, "\n")
+    assert not may_start_with(sep, 0, " ") and not may_start_with(sep, 0, "\t")
+    assert may_start_with(r"[^a]", 0, " ") and not may_start_with(r"[^ ]x", 0, " ")
+    assert may_start_with(r"\s", 0, "\t") and not may_start_with(r"\d+", 0, " ")
+    assert may_start_with(r"(?=a)b", 0, " ")  # a lookahead is not followed: "may"
+    assert may_start_with(r"x*", 0, " ")  # may match empty: "may"
+    assert may_start_with(r"A", re.IGNORECASE, "a")
+
+
+def test_blank_runs_are_skipped_only_where_exact() -> None:
+    fast = driver()
+    assert fast._blank == " \t\f"  # no terminal of the grammar but the ignored blank run starts so
+    _assert_same("class c {\t\f  segment   s \t parent\troot  length 1cm  \n  segment t parent s length 2cm}\n")
+    _assert_same("pose p  for c {\n  s   x \t 10deg   at 1m 2m 3m  \n}\n")
+
+
+def test_unit_and_left_recursive_rules_make_lark_s_trees() -> None:
+    """The rewrites of grammar/trees.py on a grammar of their own: a unit inlined rule of unit
+    inlined rules, a list grown in place, and an inlined rule that is not unit, all equal to
+    lark's own `propagate_positions=True` trees."""
+    from lark import Lark
+
+    from marionette_lang.grammar.trees import PositionedLark, unit_rules
+
+    grammar = """
+        start: _item*
+        _item: _word | pair | list
+        _word: NAME | NUMBER
+        pair: NAME "=" _word
+        list: "[" _elems? "]"
+        _elems: _word ("," _word)*
+        NAME: /[a-z]+/
+        NUMBER: /[0-9]+/
+        %ignore " "
+    """
+    fast = PositionedLark(grammar, parser="lalr", maybe_placeholders=False)
+    ref = Lark(grammar, parser="lalr", propagate_positions=True, maybe_placeholders=False)
+    assert {"_item", "_word"} <= unit_rules(fast.rules) and "_elems" not in unit_rules(fast.rules)
+    for text in ["", "a", "a 1 b=2 [1, x, 3] [] c=d", "[a] [b, c] q=1 7"]:
+        mine, theirs = fast.parse(text), ref.parse(text)
+        assert mine == theirs
+        for a, b in zip(mine.iter_subtrees(), theirs.iter_subtrees(), strict=True):
+            assert [getattr(a.meta, f, None) for f in META_FIELDS] == [getattr(b.meta, f, None) for f in META_FIELDS]

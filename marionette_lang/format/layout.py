@@ -17,6 +17,7 @@ from marionette_lang.format.model import Node, Source
 
 _NO_SPACE_BEFORE = frozenset({",", ")", ".", ".."})
 _NO_SPACE_AFTER = frozenset({"(", ".", ".."})
+_GLUED = _NO_SPACE_BEFORE | _NO_SPACE_AFTER  # the texts `_glue` may join without a space ("(" included)
 
 
 @dataclass
@@ -83,6 +84,8 @@ class Layout:
         """One line with cells for a statement with no broken block, else its lines."""
         if isinstance(item, int):
             return [Line(depth, self.src.text(item), self.src.trailing.get(item), cells=[("", self.src.text(item))])]
+        if not self.src.has_brace(item.first, item.last):
+            return [Line(depth, comment=self.src.trailing.get(item.last), cells=self._flat_cells(item))]
         cells = self.cells(item)
         atoms = [a for _, cell in cells for a in cell]
         if not any(self._broken(a) for a in atoms):
@@ -108,6 +111,40 @@ class Layout:
             out[-1][1].extend(parts[i:end + 1])
             i = end + 1
         return [(kind, self.atoms(cell)) for kind, cell in out]
+
+    def _flat_cells(self, node: Node) -> list[tuple[str, str]]:
+        """`cells` and `inline` at once for a statement with no braces, as most are: each child
+        node is its tokens first..last, and the cells are their texts joined."""
+        src = self.src
+        texts, keywords = src.texts, src.keywords
+        out: list[tuple[str, list[int]]] = []
+        after_word = False  # the part before was no keyword: a node or keyword here starts a cell
+        for part in node.parts:
+            if part.__class__ is int:
+                keyword = part in keywords
+                if not out or (after_word and keyword):
+                    out.append(("" if not out else texts[part], [part]))  # type: ignore[index]
+                else:
+                    out[-1][1].append(part)  # type: ignore[arg-type]
+                after_word = not keyword
+                continue
+            run = range(part.first, part.last + 1)  # type: ignore[union-attr]
+            if not out or after_word:
+                out.append(("" if not out else part.data, list(run)))  # type: ignore[union-attr]
+            else:
+                out[-1][1].extend(run)
+            after_word = True
+        return [(kind, self._join(run)) for kind, run in out]
+
+    def _join(self, run: list[int]) -> str:
+        words = [self.src.texts[i] for i in run]
+        if _GLUED.isdisjoint(words):
+            return " ".join(words)
+        text, last = words[0], words[0]
+        for word in words[1:]:
+            text += _glue(last, word) + word
+            last = word
+        return text
 
     def atoms(self, parts: list[Node | int]) -> list[Atom]:
         """Tokens and blocks, child nodes flattened."""

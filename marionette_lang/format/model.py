@@ -16,21 +16,35 @@ from dataclasses import dataclass, field
 
 from lark import Lark, Token, Tree
 
-from marionette_lang.grammar import Comment, comments, tree_and_tokens
+from marionette_lang.grammar import Comment, comments, kept_types, tree_and_tokens
 
 SEP = "_SEP"
 _PLAIN = object()
 _WORD = re.compile(r"[a-z_][a-z0-9_]*")
 
 
-@dataclass
 class Node:
-    """A tree node over token indices `first..last`; `parts` holds child nodes and owned tokens."""
+    """A tree node over token indices `first..last`; `parts` holds child nodes and owned tokens.
 
-    data: str
-    first: int
-    last: int
-    parts: list[Node | int]
+    `parts` is made when first asked for, from the parse tree: the layout of a statement with
+    no braces reads its child nodes' `first..last` only, so most nodes of a large file (a
+    segment's `parent` and `length`) never lay out their own parts."""
+
+    __slots__ = ("_filler", "_parts", "_tree", "data", "first", "last")
+
+    def __init__(self, data: str, first: int, last: int, parts: list[Node | int] | None = None,
+                 tree: Tree | None = None, filler: _Filler | None = None) -> None:
+        self.data, self.first, self.last = data, first, last
+        self._parts, self._tree, self._filler = parts, tree, filler
+
+    @property
+    def parts(self) -> list[Node | int]:
+        parts = self._parts
+        if parts is None:
+            assert self._filler is not None and self._tree is not None
+            parts = self._parts = self._filler.parts(self, self._tree)
+            self._tree = None
+        return parts
 
 
 @dataclass(frozen=True)
@@ -52,12 +66,19 @@ class Source:
     blank: set[int] = field(default_factory=set)  # tokens with a blank line before them
     texts: list[str] = field(init=False)  # each token's text, made once: layout asks for it often
     keywords: set[int] = field(init=False)  # keywords and operators such as `then`, `->`, `=`
+    braces: list[int] = field(init=False)  # the indices of the `{` tokens, sorted
 
     def __post_init__(self) -> None:
         self.texts = [str(t) for t in self.tokens]
         named = self.named
         self.keywords = {i for i, text in enumerate(self.texts) if i not in named
                          and (_WORD.fullmatch(text) is not None or text in ("->", "="))}
+        self.braces = [i for i, text in enumerate(self.texts) if text == "{" and i not in named]
+
+    def has_brace(self, first: int, last: int) -> bool:
+        """Whether a `{` is among the tokens first..last."""
+        k = bisect_left(self.braces, first)
+        return k < len(self.braces) and self.braces[k] <= last
 
     def text(self, i: int) -> str:
         return self.texts[i]
@@ -92,52 +113,67 @@ def build(text: str, toks: list[Token], tree: Tree) -> Source:
     kept = [t for t in toks if t.type != SEP]
     starts = [t.start_pos for t in kept]
     index = {t.start_pos: i for i, t in enumerate(kept)}
-    named: set[int] = set()
-    root = Node(str(tree.data), 0, len(kept) - 1, [])
-    _fill(root, tree, index, starts, named)
+    kinds = kept_types() if hasattr(tree, "_first") else None  # the project's grammar: known by type
+    named = set() if kinds is None else {i for i, t in enumerate(kept) if t.type in kinds}
+    filler = _Filler(index, starts, named if kinds is None else None)
+    root = Node(str(tree.data), 0, len(kept) - 1, None, tree, filler)
+    if kinds is None:  # another grammar: walk the whole tree now, so `named` is complete
+        stack = [root]
+        while stack:
+            stack.extend(p for p in stack.pop().parts if p.__class__ is Node)
     src = Source(kept, named, root, [t.start_pos for t in toks if t.type == SEP])
     _place_comments(src, text)
     return src
 
 
-def _fill(node: Node, tree: Tree, index: dict[int, int], starts: list[int], named: set[int]) -> None:
-    """Give `node` its parts: `tree`'s children, and the tokens between them that it owns.
+class _Filler:
+    """Makes a node's parts: its tree's children, and the tokens between them that it owns.
+    With `named`, it also records the tokens the tree keeps as it meets them."""
 
-    Iterative over an explicit stack, so a long file is no deep recursion."""
-    stack = [(node, tree)]
-    while stack:
-        node, tree = stack.pop()
-        children: list[Node | int] = []
+    def __init__(self, index: dict[int, int], starts: list[int], named: set[int] | None) -> None:
+        self.index, self.starts, self.named = index, starts, named
+
+    def parts(self, node: Node, tree: Tree) -> list[Node | int]:
+        index, get, starts, named = self.index, self.index.get, self.starts, self.named
+        parts: list[Node | int] = []
+        cursor = node.first
         for child in tree.children:
             if isinstance(child, Token):
                 i = index[child.start_pos]
-                named.add(i)
-                children.append(i)
+                if named is not None:
+                    named.add(i)
+                if cursor < i:
+                    parts.extend(range(cursor, i))
+                parts.append(i)
+                cursor = i + 1
                 continue
             first = getattr(child, "_first", _PLAIN)  # the project's trees carry their end tokens
             if first is _PLAIN:  # a plain lark tree (a formatter test's own grammar)
                 meta = child.meta
                 if getattr(meta, "empty", True):
                     continue
-                start, end = meta.start_pos, meta.end_pos
+                lo, hi = _between(starts, meta.start_pos, meta.end_pos)
             elif first is None:
                 continue
             else:
-                start, end = first.start_pos, child._last.end_pos
-            lo = bisect_left(starts, start)
-            hi = bisect_right(starts, end - 1) - 1
+                last = child._last
+                lo, hi = get(first.start_pos), get(last.start_pos)  # both kept tokens, nearly always
+                if lo is None or hi is None:  # an end is a separator
+                    lo, hi = _between(starts, first.start_pos, last.end_pos)
             if lo > hi:  # only separators
                 continue
-            sub = Node(str(child.data), lo, hi, [])
-            stack.append((sub, child))
-            children.append(sub)
-        cursor = node.first
-        for c in children:
-            first = c if isinstance(c, int) else c.first
-            node.parts.extend(range(cursor, first))
-            node.parts.append(c)
-            cursor = (c if isinstance(c, int) else c.last) + 1
-        node.parts.extend(range(cursor, node.last + 1))
+            if cursor < lo:
+                parts.extend(range(cursor, lo))
+            parts.append(Node(str(child.data), lo, hi, None, child, self))
+            cursor = hi + 1
+        if cursor <= node.last:
+            parts.extend(range(cursor, node.last + 1))
+        return parts
+
+
+def _between(starts: list[int], start: int, end: int) -> tuple[int, int]:
+    """The first and last kept tokens starting within [start, end)."""
+    return bisect_left(starts, start), bisect_right(starts, end - 1) - 1
 
 
 def _place_comments(src: Source, text: str) -> None:

@@ -8,19 +8,17 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
 from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
-from lark.grammar import Rule
-from lark.tree import Meta
 
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.grammar.drive import Driver, Unsupported
+from marionette_lang.grammar.trees import PositionedLark, PositionedTree, UnsupportedGrammar
 
 GRAMMAR = Path(__file__).with_name("marionette.lark")
 
@@ -73,143 +71,20 @@ def comments(text: str) -> tuple[Comment, ...]:
     return tuple(out)
 
 
-class _Tree(Tree):
-    """A parse tree node that knows the first and last tokens it spans (None for an empty
-    node) and makes lark's `Meta` from them when first asked: attributes rather than a
-    `Meta` or a tuple per node keep the parse's garbage-collector load at lark's own."""
-
-    def __init__(self, data: str, children: list, meta: Meta | None = None, first: Token | None = None,
-                 last: Token | None = None) -> None:
-        self.data = data
-        self.children = children
-        self._meta = meta
-        self._first = first
-        self._last = last
-
-    @property
-    def meta(self) -> Meta:
-        m = self._meta
-        if m is None:
-            m = self._meta = Meta()
-            first, last = self._first, self._last
-            if first is not None and last is not None:
-                m.empty = False
-                m.line, m.column, m.start_pos = first.line, first.column, first.start_pos
-                m.end_line, m.end_column, m.end_pos = last.end_line, last.end_column, last.end_pos
-        return m
-
-
-def _ends(children: list) -> tuple[Token | None, Token | None]:
-    """The first and last tokens of a node whose matched children are `children`, as lark's
-    `propagate_positions=True` finds them: keywords and separators included, empty nodes
-    skipped; (None, None) when there are none."""
-    for c in children:
-        if isinstance(c, Token):
-            first = c
-            break
-        first = c._first
-        if first is not None:
-            break
-    else:
-        return None, None
-    c = children[-1]
-    if isinstance(c, Token):
-        return first, c
-    if c._last is not None:
-        return first, c._last
-    for c in reversed(children):
-        if isinstance(c, Token):
-            return first, c
-        if c._last is not None:
-            return first, c._last
-    return None, None  # unreachable: the first loop found a positioned child
-
-
-def _tree_builder(rule: Rule) -> Callable[[list], Tree]:
-    """The reduce callback for `rule`: lark's child filtering and tree building in one step,
-    plus positions.
-
-    It builds the tree lark builds with `maybe_placeholders=False` (keywords and `_`
-    terminals dropped, `_rule` children inlined), with the positions of
-    `propagate_positions=True`, at a fraction of that option's cost (it was most of the
-    front end's budget over a bare parse: bench row c checks both against lark's own).
-    `data` is a plain `str` rather than lark's `Token`, whose `==` runs in Python, so the
-    compiler's many `tree.data == "..."` tests stay cheap.
-    """
-    name = str(rule.origin.name)
-    keep_all = rule.options.keep_all_tokens
-    include = [(i, not sym.is_term and sym.name.startswith("_")) for i, sym in enumerate(rule.expansion)
-               if keep_all or not (sym.is_term and sym.filter_out)]
-    if not rule.expansion:
-        def build_empty(children: list) -> Tree:
-            return _Tree(name, children)
-
-        return build_empty
-
-    # The first and last children nearly always carry the node's ends; `_ends` scans past
-    # empty nodes when they do not.
-    if len(include) == len(rule.expansion) and not any(expand for _, expand in include):
-        def build_all(children: list) -> Tree:
-            c = children[0]
-            first = c if isinstance(c, Token) else c._first
-            c = children[-1]
-            last = c if isinstance(c, Token) else c._last
-            if first is None or last is None:
-                first, last = _ends(children)
-            return _Tree(name, children, None, first, last)
-
-        return build_all
-
-    def build(children: list) -> Tree:
-        c = children[0]
-        first = c if isinstance(c, Token) else c._first
-        c = children[-1]
-        last = c if isinstance(c, Token) else c._last
-        if first is None or last is None:
-            first, last = _ends(children)
-        kept: list = []
-        for i, expand in include:
-            if not expand:
-                kept.append(children[i])
-            elif kept:
-                kept += children[i].children
-            else:  # lark's trick for left recursion: grow the inlined child's list in place
-                kept = children[i].children
-        return _Tree(name, kept, None, first, last)
-
-    return build
-
-
-class _UnsupportedGrammar(Exception):
-    """The grammar uses a lark feature `_tree_builder` does not reproduce."""
-
-
-class _PositionedLark(Lark):
-    """A LALR parser building its trees with `_tree_builder`."""
-
-    def _prepare_callbacks(self) -> None:
-        super()._prepare_callbacks()
-        rules = [key for key in self._callbacks if isinstance(key, Rule)]
-        if any(r.alias or r.options.expand1 or r.options.template_source for r in rules):
-            raise _UnsupportedGrammar("_tree_builder handles neither aliases, `?rule`s nor templates")
-        for rule in rules:
-            self._callbacks[rule] = _tree_builder(rule)
-
-
 _PROBE = "class c {\n  segment s parent root length 1cm\n}\n"
 
 
 @lru_cache(maxsize=1)
 def parser() -> Lark:
-    """The parser, built once. `_PositionedLark` leans on lark internals (`_prepare_callbacks`,
+    """The parser, built once. `PositionedLark` leans on lark internals (`_prepare_callbacks`,
     `_callbacks`); should a lark release change them, a probe parse notices and the plain
     `reference_parser` (slower, same trees) is used instead."""
     try:
-        fast = _PositionedLark(GRAMMAR.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=False)
+        fast = PositionedLark(GRAMMAR.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=False)
         probe = fast.parse(_PROBE)
-        if isinstance(probe, _Tree) and probe.children[0].meta.end_line == 3:
+        if isinstance(probe, PositionedTree) and probe.children[0].meta.end_line == 3:
             return fast
-    except (AttributeError, TypeError, _UnsupportedGrammar):
+    except (AttributeError, TypeError, UnsupportedGrammar):
         pass  # lark's internals changed: fall back to the plain parser below
     return reference_parser()
 
@@ -255,6 +130,22 @@ def tree_and_tokens(text: str, keep: list[Token] | None = None, states: list[int
     interactive = parser().parse_interactive(text)
     keep.extend(interactive.iter_parse())
     return interactive.feed_eof()
+
+
+@lru_cache(maxsize=1)
+def kept_types() -> frozenset[str]:
+    """The token types the parse tree keeps (names, numbers, strings, ...); the others, keywords,
+    punctuation and separators, are dropped. By type, as no terminal is kept in one rule and
+    dropped in another (then this would be wrong, so it is checked)."""
+    kept: set[str] = set()
+    dropped: set[str] = set()
+    for rule in parser().rules:
+        for sym in rule.expansion:
+            if sym.is_term:
+                (kept if rule.options.keep_all_tokens or not sym.filter_out else dropped).add(sym.name)
+    if kept & dropped:
+        raise Unsupported(f"terminals both kept and dropped: {sorted(kept & dropped)}")
+    return frozenset(kept)
 
 
 def bare_parse(text: str) -> Tree:

@@ -15,11 +15,15 @@ one that does pays for a fraction of one.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 from lark import Lark, Token
 from lark.lexer import UnlessCallback
 from lark.parsers.lalr_analysis import Shift
+
+from marionette_lang.grammar.firsts import may_start_with
+from marionette_lang.grammar.trees import pass_up
 
 __all__ = ["Driver", "Unsupported"]
 
@@ -75,6 +79,8 @@ class Driver:
         self._contextual = contextual.lexers
         self._tables: dict[int, _Lexer] = {}
         self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
+        self._blank, self._blank_run = _blank_run(lark, contextual)
+
 
     def parse(self, text: str, keep: list[Token] | None = None, lexed: list[int] | None = None) -> Any:
         """The tree lark's `parse(text)` gives, or None where lark would raise. With `keep`,
@@ -87,6 +93,7 @@ class Driver:
         push_state, push_value = state_stack.append, value_stack.append
         new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
         pos, line, line_start, n, end_state = 0, 1, 0, len(text), self._end
+        blank, blank_run = self._blank, self._blank_run
         while True:
             if pos < n:
                 lexer = lexers.get(state)
@@ -119,6 +126,8 @@ class Driver:
                 tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
                 tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
                 pos = end
+                if pos < n and text[pos] in blank:  # the blanks after a word: see `_blank_run`
+                    pos = blank_run(text, pos).end()
                 if keep is not None:
                     keep.append(tok)
                     if lexed is not None:
@@ -137,6 +146,11 @@ class Driver:
                 if action is None:
                     return None
                 size, callback, goal = action
+                if callback is pass_up:  # a unit inlined rule: its child stays where it is
+                    del state_stack[-1]
+                    state = states[state_stack[-1]][goal]
+                    push_state(state)
+                    continue
                 if size:
                     children = value_stack[-size:]
                     del state_stack[-size:]
@@ -164,6 +178,7 @@ class Driver:
         parses to the tree `tokens` made (their `loose` tokens, separators, are not in trees). A
         lexing pass instead of a parse: `fmt`'s check that the layout kept the meaning."""
         lexers, pos, n, k, count = self._lexers, 0, len(text), 0, len(tokens)
+        blank, blank_run = self._blank, self._blank_run
         while pos < n:
             if k == count:
                 return False
@@ -182,6 +197,8 @@ class Driver:
             pos = m.end()
             if type_ in ignore:
                 continue
+            if pos < n and text[pos] in blank:
+                pos = blank_run(text, pos).end()
             value = m.group(0)
             table = keywords.get(type_)
             if table is not None:
@@ -191,3 +208,26 @@ class Driver:
                 return False
             k += 1
         return k == count
+
+
+def _blank_run(lark: Lark, contextual: Any) -> tuple[str, Any]:
+    """The blank characters no terminal but one ignored, line-free terminal can start with, and
+    that terminal's `match`. At such a character every state's lexer (each holds the ignored
+    terminals) can only match that terminal, so the loop skips the run at once instead of going
+    round for an ignored token: a third of a typical file's matches. ("", None) if none qualify."""
+    blanks = " \t\f"
+    ignored = set(lark.ignore_tokens)
+    newline_types = {t for lexer in contextual.lexers.values() for t in lexer.newline_types}
+    chosen = None
+    owners: list[str] = []
+    for ch in blanks:
+        starts = [t for t in lark.terminals if may_start_with(t.pattern.to_regexp(), 0, ch)]
+        if len(starts) != 1 or starts[0].name not in ignored or starts[0].name in newline_types:
+            continue
+        if chosen is not None and starts[0] is not chosen:
+            continue  # one run terminal only: keep the first
+        chosen = starts[0]
+        owners.append(ch)
+    if chosen is None:
+        return "", None
+    return "".join(owners), re.compile(chosen.pattern.to_regexp()).match
