@@ -13,7 +13,7 @@ from functools import lru_cache
 from typing import TextIO
 
 
-@dataclass(frozen=True, order=True)
+@dataclass(frozen=True, order=True, init=False)
 class Span:
     """A source range: 1-based line and column of the first and past-the-last character."""
 
@@ -22,6 +22,11 @@ class Span:
     col: int
     end_line: int
     end_col: int
+
+    def __init__(self, path: str, line: int, col: int, end_line: int, end_col: int) -> None:
+        # One dict update instead of the frozen dataclass's five `object.__setattr__` calls: a
+        # large file makes a span for every item it declares (400,000 for 100,000 segments).
+        self.__dict__.update(path=path, line=line, col=col, end_line=end_line, end_col=end_col)
 
 
 @dataclass(frozen=True)
