@@ -16,6 +16,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 from bench.timing import Row, Timing, fmt_s, work_dir
 
@@ -86,10 +87,63 @@ def run() -> Row:
         dw, bw = walls[(name, "drive")].median, walls[(name, "lark")].median
         details.append(f"{name}: {fmt_s(d.median)} CPU, {fmt_s(dw)} wall; with lark's loop {fmt_s(b.median)} CPU, "
                        f"{fmt_s(bw)} wall ({b.median / d.median:.2f}x).")
+    details.append(_phases(work / "100000_segments.mar"))
     return Row("13c", "large sources: check, fmt, compile", f"{worst} (the slowest)", f"{worst}, lark's loop",
                subject, baseline, "subject / baseline", subject.median / baseline.median,
                f"(subject <= {TARGET:g} s CPU)", subject.median <= TARGET, details)
 
 
+def _phases(path: object) -> str:
+    """Where `fmt` of 100,000 segments spends its CPU, stage by stage, in a fresh interpreter, beside
+    the floor of any lexer written in Python: one `finditer` loop over the file's lexemes with the
+    root lexer's own pattern, which does no parsing at all."""
+    out = subprocess.run([sys.executable, "-m", "bench.large_sources", "--phases", str(path)], check=True,
+                         capture_output=True, text=True).stdout.split()
+    names = ["parse (tokens, states, tree)", "model", "layout", "render", "meaning check (re-lex)",
+             "a bare regex loop over the lexemes"]
+    parts = ", ".join(f"{n} {fmt_s(float(v))}" for n, v in zip(names, out, strict=True))
+    return f"fmt of 100,000 segments in process, CPU by stage (interpreter start and imports aside): {parts}."
+
+
+def _phase_times(path: str) -> list[float]:
+    import gc
+
+    from marionette_lang.format import _same_meaning
+    from marionette_lang.format.align import render
+    from marionette_lang.format.layout import Layout
+    from marionette_lang.format.model import build, tokens_and_tree
+    from marionette_lang.grammar import driver, parser
+
+    text = Path(path).read_text(encoding="utf-8")
+    driver()
+    gc.disable()  # as format_source runs (compiler.collector.paused)
+    clock, times = time.process_time, []
+    start = clock()
+    states: list[int] = []
+    toks, tree = tokens_and_tree(None, text, states)
+    times.append(clock() - start)
+    start = clock()
+    src = build(text, toks, tree)
+    times.append(clock() - start)
+    start = clock()
+    lines = Layout(src).file()
+    times.append(clock() - start)
+    start = clock()
+    out = render(lines)
+    times.append(clock() - start)
+    start = clock()
+    _same_meaning(text, toks, tree, out, states)
+    times.append(clock() - start)
+    pattern = parser().parser.lexer.root_lexer.scanner._mres[0]
+    start = clock()
+    for m in pattern.finditer(text):
+        m.lastgroup  # noqa: B018 - the least a lexer does with each lexeme
+    times.append(clock() - start)
+    return times
+
+
 if __name__ == "__main__":  # one row alone: python -m bench.large_sources
-    print(run())
+    if sys.argv[1:2] == ["--phases"]:
+        print(" ".join(f"{t:.4f}" for t in _phase_times(sys.argv[2])))
+    else:
+        print(run())

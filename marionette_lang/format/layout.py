@@ -40,6 +40,17 @@ def _glue(before: str, after: str) -> str:
     return " "
 
 
+def _join(words: list[str]) -> str:
+    """Token texts on one line, a space between each two unless `_glue` says otherwise."""
+    if _GLUED.isdisjoint(words):
+        return " ".join(words)
+    text, last = words[0], words[0]
+    for word in words[1:]:
+        text += _glue(last, word) + word
+        last = word
+    return text
+
+
 class Layout:
     def __init__(self, src: Source) -> None:
         self.src = src
@@ -55,18 +66,27 @@ class Layout:
         src = self.src
         lines: list[Line] = []
         rows: dict[str, list[Line]] = {}
+        leading, blank = src.leading, src.blank
         for n, item in enumerate(items):
             first = item if isinstance(item, int) else item.first
-            own = [Line(depth, note.text, blank=note.blank) for note in src.leading.get(first, [])]
+            notes = leading.get(first)
+            if notes:
+                lines += [Line(depth, note.text, blank=note.blank) for note in notes]
             body = self.statement(item, depth)
-            body[0].blank = first in src.blank
-            head = (own or body)[0]
+            head = body[0]
+            head.blank = first in blank
             if top and n and (self._braced(item) or self._braced(items[n - 1])):
-                head.blank = True  # exactly one blank line between top-level blocks
-            if body[0].cells is not None:  # top-level statements are not aligned with each other
+                (lines[-len(notes)] if notes else head).blank = True  # one blank line between top-level blocks
+            if head.cells is not None:  # top-level statements are not aligned with each other
                 kind = str(n) if top else item.data if isinstance(item, Node) else ""
-                rows.setdefault(kind, []).append(body[0])
-            lines += own + body
+                group = rows.get(kind)
+                if group is None:
+                    group = rows[kind] = []
+                group.append(head)
+            if len(body) == 1:
+                lines.append(head)
+            else:
+                lines += body
         lines += [Line(depth, note.text, blank=note.blank) for note in src.leading.get(close, [])]
         if lines:
             lines[0].blank = False
@@ -117,34 +137,28 @@ class Layout:
         node is its tokens first..last, and the cells are their texts joined."""
         src = self.src
         texts, keywords = src.texts, src.keywords
-        out: list[tuple[str, list[int]]] = []
+        cells: list[tuple[str, str]] = []
+        kind, words = "", []
         after_word = False  # the part before was no keyword: a node or keyword here starts a cell
         for part in node.parts:
             if part.__class__ is int:
                 keyword = part in keywords
-                if not out or (after_word and keyword):
-                    out.append(("" if not out else texts[part], [part]))  # type: ignore[index]
+                if after_word and keyword:
+                    cells.append((kind, _join(words)))
+                    kind, words = texts[part], [texts[part]]  # type: ignore[index]
                 else:
-                    out[-1][1].append(part)  # type: ignore[arg-type]
+                    words.append(texts[part])  # type: ignore[index]
                 after_word = not keyword
                 continue
-            run = range(part.first, part.last + 1)  # type: ignore[union-attr]
-            if not out or after_word:
-                out.append(("" if not out else part.data, list(run)))  # type: ignore[union-attr]
+            run = texts[part.first:part.last + 1]  # type: ignore[union-attr]
+            if after_word:
+                cells.append((kind, _join(words)))
+                kind, words = part.data, run  # type: ignore[union-attr]
             else:
-                out[-1][1].extend(run)
+                words += run
             after_word = True
-        return [(kind, self._join(run)) for kind, run in out]
-
-    def _join(self, run: list[int]) -> str:
-        words = [self.src.texts[i] for i in run]
-        if _GLUED.isdisjoint(words):
-            return " ".join(words)
-        text, last = words[0], words[0]
-        for word in words[1:]:
-            text += _glue(last, word) + word
-            last = word
-        return text
+        cells.append((kind, _join(words)))
+        return cells
 
     def atoms(self, parts: list[Node | int]) -> list[Atom]:
         """Tokens and blocks, child nodes flattened."""
