@@ -7,7 +7,8 @@ REQUEST is {"addon": path of editors/blender/marionette_usd.py, "files": [{"path
 Each file is imported into an empty scene through the add-on's `import_stage`; at each frame
 every armature's pose-bone heads (armature space), every point cloud's and curves object's
 evaluated positions (object space) and every object's world matrix are read back, with the
-cameras' lens values and the scene's rate and range. Objects are keyed by USD prim path: the
+cameras' lens values, the scene's rate and range, and each point cloud's and curves object's
+`displayColor` attribute and materials (their nodes and links). Objects are keyed by USD prim path: the
 names up the parent chain, less Blender's `.001` suffixes (a USD prim name has no dot).
 """
 
@@ -42,6 +43,33 @@ def _positions(ev: bpy.types.Object) -> list[float]:
     return flat
 
 
+def _colours(data: object) -> list[float]:
+    """The `displayColor` attribute's values (RGB, flat), or [] without one."""
+    attr = data.attributes.get("displayColor")
+    if attr is None:
+        return []
+    flat = [0.0] * (4 * len(attr.data))
+    attr.data.foreach_get("color", flat)
+    return [c for i, c in enumerate(flat) if i % 4 != 3]
+
+
+def _materials(data: object) -> list[dict[str, object]]:
+    """Each material's nodes (type, attribute name) and links (from node type and socket to node type
+    and socket)."""
+    out = []
+    for mat in data.materials:
+        if mat is None or mat.node_tree is None:
+            out.append({"name": mat.name if mat else None, "nodes": [], "links": []})
+            continue
+        tree = mat.node_tree
+        out.append({"name": mat.name,
+                    "nodes": [[n.bl_idname, getattr(n, "attribute_name", "")] for n in tree.nodes],
+                    "links": [[lk.from_node.bl_idname, getattr(lk.from_node, "attribute_name", ""),
+                               lk.from_socket.name, lk.to_node.bl_idname, lk.to_socket.name]
+                              for lk in tree.links]})
+    return out
+
+
 def _probe(addon: object, path: str, frames: list[int]) -> dict[str, object]:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     start = time.perf_counter()
@@ -55,7 +83,7 @@ def _probe(addon: object, path: str, frames: list[int]) -> dict[str, object]:
             entry["bones"] = [b.name for b in obj.pose.bones]
             entry["heads"] = []
         elif obj.type in ("POINTCLOUD", "CURVES"):
-            entry["points"] = []
+            entry.update(points=[], colours=_colours(obj.data), materials=_materials(obj.data))
         elif obj.type == "CAMERA":
             cam = obj.data
             entry.update(lens=cam.lens, lens_unit=cam.lens_unit, sensor_width=cam.sensor_width,

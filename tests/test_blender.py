@@ -3,9 +3,8 @@ judged by what consumers show).
 
 Blender is the `bpy` module pinned in the Makefile, in `.venv-blender` (made by `make test`, never
 with usd-core, whose libusd would clash with Blender's). tests/blender_probe.py runs there by
-subprocess, once for every file, and hands back JSON: pose-bone heads, point positions, cameras,
-the scene's rate and range. Bone heads, cameras, rate and range must agree; the cloud and sticks
-are compared too, and reported.
+subprocess, once for every file, and hands back JSON: pose-bone heads, point positions, colours
+and materials, cameras, the scene's rate and range. All must agree with pxr's evaluation.
 """
 
 from __future__ import annotations
@@ -143,35 +142,65 @@ def test_bone_heads_match_usdskel(files: dict[str, File], name: str) -> None:
 
 
 # ------------------------------------------------------------------------------------------------
-# Cloud and sticks: Blender's points against UsdSkel's skinning (issue 15 item 1 changes them)
+# Cloud and sticks: every point Blender shows is where pxr puts it (issue 15 item 1), in colour
 # ------------------------------------------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="issue 15 item 1: Blender 5.0's USD importer skins meshes only, so the "
-                   "skinned Points and BasisCurves stay at the bind pose while the figure moves")
+POINT_TOL = 1e-4  # metres: the acceptance line for the cloud's and the sticks' points (0.1 mm)
+IMPORT_MS = 2000.0  # Blender imports walk.mar's default compile in at most this
+
+
+def _geometry(stage: Usd.Stage) -> list[Usd.Prim]:
+    """Every figure's cloud and stick prims: the children of its `Cloud` and `Sticks`."""
+    return [part for fig in _figures(stage) for scope in ("Cloud", "Sticks")
+            for part in fig.GetChild(scope).GetChildren()]
+
+
 @pytest.mark.parametrize("name", SOURCES)
-def test_cloud_and_stick_points_match_usdskel(files: dict[str, File], name: str) -> None:
+def test_cloud_and_stick_points_match_pxr(files: dict[str, File], name: str) -> None:
+    """At every compared frame, each point Blender evaluates (object space through its world
+    matrix) equals pxr's: the prim's points through `ComputeLocalToWorldTransform` at that time."""
     file = files[name]
-    cache, report = UsdSkel.Cache(), []
-    for fig in _figures(file.stage):
-        root = UsdSkel.Root(fig)
-        cache.Populate(root, Usd.PrimDefaultPredicate)
-        (binding,) = cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate)
-        skel = cache.GetSkelQuery(binding.GetSkeleton())
-        to_world = np.array(UsdGeom.XformCache().GetLocalToWorldTransform(fig)).T
-        for target in binding.GetSkinningTargets():
-            entry = file.obj(str(target.GetPrim().GetPath()))
-            rest = UsdGeom.PointBased(target.GetPrim()).GetPointsAttr().Get()
-            worst = 0.0
-            for i, frame in enumerate(file.frames):
-                points = type(rest)(rest)
-                assert target.ComputeSkinnedPoints(skel.ComputeSkinningTransforms(frame), points, frame)
-                want = _apply(to_world, np.array(points, dtype=np.float64))
-                got = np.array(entry["points"][i], dtype=np.float64).reshape(-1, 3)
-                assert got.shape == want.shape, f"{target.GetPrim().GetPath()}: {len(got)} points, pxr {len(want)}"
-                worst = max(worst, float(np.abs(_apply(_world(entry, i), got) - want).max()))
-            report.append(f"{target.GetPrim().GetPath()} ({entry['type']}): max {worst:.3g} m")
-    assert report, f"{name}: no skinned prims"
-    assert all(float(r.rsplit(" ", 2)[-2]) < TOL for r in report), "; ".join(report)
+    parts = _geometry(file.stage)
+    assert parts, f"{name}: no cloud or stick prims"
+    worst, count = 0.0, 0
+    for prim in parts:
+        entry = file.obj(str(prim.GetPath()))
+        assert entry["type"] == ("POINTCLOUD" if prim.IsA(UsdGeom.Points) else "CURVES"), entry["type"]
+        geom = UsdGeom.PointBased(prim)
+        for i, frame in enumerate(file.frames):
+            time = Usd.TimeCode(frame)
+            to_world = np.array(geom.ComputeLocalToWorldTransform(time)).T
+            want = _apply(to_world, np.array(geom.GetPointsAttr().Get(time), dtype=np.float64))
+            got = np.array(entry["points"][i], dtype=np.float64).reshape(-1, 3)
+            assert got.shape == want.shape, f"{prim.GetPath()}: {len(got)} points, pxr {len(want)}"
+            err = float(np.abs(_apply(_world(entry, i), got) - want).max())
+            assert err < POINT_TOL, f"{prim.GetPath()} frame {frame}: Blender is {err:.2e} m from pxr"
+            worst = max(worst, err)
+            count += len(want)
+    print(f"{name}: {count} cloud and stick points over {len(file.frames)} frames, max error {worst:.2e} m")
+
+
+@pytest.mark.parametrize("name", SOURCES)
+def test_cloud_and_sticks_show_their_display_colour(files: dict[str, File], name: str) -> None:
+    """Each prim's `displayColor` reaches Blender as an attribute of the same values, and its
+    material reads that attribute into the Principled BSDF's base colour (Blender 5.0's importer
+    gives materials to meshes only: the add-on adds it, as docs/usd.md says)."""
+    file = files[name]
+    for prim in _geometry(file.stage):
+        entry = file.obj(str(prim.GetPath()))
+        want = np.array(UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor").Get(), dtype=np.float64)
+        got = np.array(entry["colours"], dtype=np.float64).reshape(-1, 3)
+        assert got.shape == want.shape and np.allclose(got, want, atol=1e-6), f"{prim.GetPath()}: colours differ"
+        (material,) = entry["materials"]
+        assert material["name"] == "DisplayColor"
+        assert ["ShaderNodeAttribute", "displayColor", "Color", "ShaderNodeBsdfPrincipled", "Base Color"] in \
+            material["links"], material["links"]
+
+
+def test_walk_imports_within_two_seconds(files: dict[str, File]) -> None:
+    ms = files["walk"].seen["import_ms"]
+    assert ms <= IMPORT_MS, f"Blender took {ms:.0f} ms to import walk.mar's default compile"
+    print(f"walk: Blender imported the default compile in {ms:.0f} ms")
 
 
 # ------------------------------------------------------------------------------------------------

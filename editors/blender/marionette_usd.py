@@ -1,8 +1,12 @@
-"""Blender: import a marionette USD stage at the stage's own frame rate (docs/usd.md, "Blender").
+"""Blender: import a marionette USD stage at the stage's own frame rate and in its colours
+(docs/usd.md, "Blender").
 
 Blender's USD importer takes the frame range from the stage but not the frame rate, so a 30 fps
 stage plays at the scene's 24 fps. This sets the scene's rate from the stage's timeCodesPerSecond
-(time code = frame number in our files, SPEC section 6).
+(time code = frame number in our files, SPEC section 6). Blender 5.0's importer also gives
+materials to meshes only, so the cloud's point clouds and the sticks' curves come in grey; this
+gives every imported point cloud and curves object with a `displayColor` attribute and no
+material the one our stages bind to them (`Looks/DisplayColor`): the attribute as the base colour.
 
 - As an add-on (Edit > Preferences > Add-ons > Install from Disk): in the Blender application,
   whose Python has USD's `pxr`, a USD import hook sets the rate on every File > Import > USD; the
@@ -25,7 +29,8 @@ bl_info = {
     "version": (1, 0, 0),
     "blender": (4, 2, 0),
     "location": "File > Import > Marionette USD",
-    "description": "Import a USD stage and set the scene's frame rate from the stage's timeCodesPerSecond",
+    "description": "Import a USD stage at the stage's frame rate (timeCodesPerSecond), with the point clouds' "
+                   "and curves' displayColor shown",
     "category": "Import-Export",
 }
 
@@ -71,11 +76,49 @@ def set_scene_rate(scene: bpy.types.Scene, rate: float) -> None:
     scene.render.fps_base = fps / rate
 
 
+DISPLAY_COLOR = "displayColor"
+ROUGHNESS = 0.8  # as the stage's UsdPreviewSurface (marionette_lang/usd/material.py)
+
+
+def display_color_material() -> bpy.types.Material:
+    """What the stage's `DisplayColor` material is: the `displayColor` attribute into the Principled
+    BSDF's base colour, as Blender's importer builds it for a mesh."""
+    mat = bpy.data.materials.new("DisplayColor")
+    mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    bsdf = next(n for n in nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Roughness"].default_value = ROUGHNESS
+    reader = nodes.new("ShaderNodeAttribute")
+    reader.attribute_type = "GEOMETRY"
+    reader.attribute_name = DISPLAY_COLOR
+    mat.node_tree.links.new(reader.outputs["Color"], bsdf.inputs["Base Color"])
+    return mat
+
+
+def give_colours(objects: list[bpy.types.Object]) -> int:
+    """The display-colour material on every point cloud and curves object that has a `displayColor`
+    attribute and no material (Blender 5.0's importer assigns materials to meshes only). Returns how
+    many objects got it."""
+    mat = None
+    count = 0
+    for obj in objects:
+        if obj.type not in ("POINTCLOUD", "CURVES") or DISPLAY_COLOR not in obj.data.attributes:
+            continue
+        if any(m is not None for m in obj.data.materials):
+            continue
+        mat = mat or display_color_material()
+        obj.data.materials.append(mat)
+        count += 1
+    return count
+
+
 def import_stage(filepath: str, **options: object) -> set[str]:
-    """`wm.usd_import` of `filepath`, then the scene's rate from the stage."""
+    """`wm.usd_import` of `filepath`, then the scene's rate from the stage and the colours."""
+    before = set(bpy.context.scene.objects)
     result = bpy.ops.wm.usd_import(filepath=filepath, **options)
     if "FINISHED" in result:
         set_scene_rate(bpy.context.scene, stage_rate(filepath))
+        give_colours([o for o in bpy.context.scene.objects if o not in before])
     return result
 
 
@@ -112,6 +155,7 @@ if Usd is not None:  # registering a hook without pxr makes Blender abort on the
         @staticmethod
         def on_import(import_context: object) -> bool:
             set_scene_rate(bpy.context.scene, float(import_context.get_stage().GetTimeCodesPerSecond()))
+            give_colours(list(bpy.context.scene.objects))  # only those with no material yet
             return True
 
     CLASSES.append(MarionetteRateHook)

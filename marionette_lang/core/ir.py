@@ -161,10 +161,11 @@ class CloudStyle:
 
 @dataclass(frozen=True)
 class StickStyle:
-    """`style stick { handless footless }`."""
+    """`style stick { handless footless colour "#rrggbb" }`; the colour linear RGB, None for the cloud's bone."""
 
     handless: bool = False
     footless: bool = False
+    colour: Vec3 | None = None
 
 
 @dataclass(frozen=True)

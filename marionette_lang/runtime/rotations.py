@@ -57,6 +57,33 @@ def continuous(quats: np.ndarray) -> np.ndarray:
     return q
 
 
+def matrix_quaternions(m: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation matrices (column vectors) -> (..., 4) unit quaternions (x, y, z, w).
+
+    Shepperd's method: each quaternion is built from its largest component, so no division
+    comes near zero."""
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    squares = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22, 1 + m00 + m11 + m22], -1)
+    big = np.argmax(squares, axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(squares, big[..., None], -1)[..., 0], 1e-300))
+    zx, xz = m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0]
+    yx, xy = m[..., 1, 0] - m[..., 0, 1], m[..., 0, 1] + m[..., 1, 0]
+    ab, bc = m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1]
+    q = np.empty((*m.shape[:-2], 4))
+    cases = [(zx, xy, ab, 0), (xz, xy, bc, 1), (yx, ab, bc, 2)]  # (w's part, the other two) when x, y or z is largest
+    for w_part, p1, p2, k in cases:
+        sel = big == k
+        others = [i for i in range(3) if i != k]
+        q[sel, k] = 0.25 * s[sel]
+        q[sel, others[0]] = p1[sel] / s[sel]
+        q[sel, others[1]] = p2[sel] / s[sel]
+        q[sel, 3] = w_part[sel] / s[sel]
+    sel = big == 3
+    q[sel, 3] = 0.25 * s[sel]
+    q[sel, 0], q[sel, 1], q[sel, 2] = zx[sel] / s[sel], xz[sel] / s[sel], yx[sel] / s[sel]
+    return q
+
+
 def rz(angle: float) -> np.ndarray:
     """A 4x4 rotation about z by `angle` in the thesis's convention (the figure's facing)."""
     out = np.eye(4)

@@ -8,7 +8,7 @@ import numpy as np
 
 from marionette_lang.core.ir import Figure
 from marionette_lang.runtime.evaluate import rest_local
-from marionette_lang.runtime.fk import world_transforms
+from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
 from marionette_lang.runtime.rotations import continuous, euler_quaternions
 from marionette_lang.runtime.skeleton import Skeleton, skeleton
@@ -22,6 +22,7 @@ class FigureArrays:
     translations: np.ndarray  # (F, J, 3) float32
     rotations: np.ndarray  # (F, J, 4) float32, x y z w
     scales: np.ndarray  # (J, 3) float16, every frame the same
+    world: np.ndarray  # (F, J, 4, 4) skeleton space, float64: what the cloud's and sticks' prims follow
 
 
 def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:
@@ -59,5 +60,6 @@ def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     rotations += np.float32(0)
     rest = rest_local(figure, skel)
     bind = world_transforms(skel, rest[None])[0]
+    world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at))
     return FigureArrays(skel, rest + 0.0, bind + 0.0, translations, rotations,
-                        np.ones((size, 3), dtype=np.float16))
+                        np.ones((size, 3), dtype=np.float16), world)

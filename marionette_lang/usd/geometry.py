@@ -1,14 +1,16 @@
-"""Each figure's `Cloud` (UsdGeom.Points) and `Sticks` (UsdGeom.BasisCurves) prims.
+"""Each figure's `Cloud` and `Sticks`: one prim per segment, moved by its own transform.
 
-Both sit under the figure's SkelRoot and are rigidly skinned to its Skeleton: every point
-has one joint (`primvars:skel:jointIndices`, element size 1) with weight 1, and the points
-are authored in skeleton space at the bind pose (`bind[j] @ local`) with an identity
-`primvars:skel:geomBindTransform`. UsdSkel's linear blend skinning then gives
-`skel[j] @ inverse(bind[j]) @ bind[j] @ local = skel[j] @ local`, which is exactly what
-`runtime.skinning.pose_points` computes from the same transforms.
+`Cloud` and `Sticks` are Xforms under the figure's SkelRoot. Each holds one child per segment
+with something to draw, named after the segment: under `Cloud` a `UsdGeom.Points` (the segment's
+share of the cloud), under `Sticks` a `UsdGeom.BasisCurves` (one linear curve of two vertices).
+A child's points are in its joint's frame, and its `xformOp:translate` (float3) and
+`xformOp:orient` (quatf) carry that joint's skeleton-space transform at every frame, so any
+consumer poses `skel[j] @ p` from transforms alone: rigid skinning written out, which is what
+`runtime.skinning.pose_points` computes, and what pxr, Blender and TinyUSDZ all evaluate (Blender
+skins only meshes; docs/usd.md "Cloud and Sticks" has the measurements behind the choice).
 
-`--bake` instead writes the posed points (and the cloud's normals, and the extents) at every
-frame and no binding at all: no SkelBindingAPI, no skel primvars, no `skel:skeleton`.
+`--bake` writes the same children without transforms: the posed points (and the cloud's
+normals, and the extents) in skeleton space at every frame.
 """
 
 from __future__ import annotations
@@ -20,20 +22,33 @@ from pxr import Gf, Sdf, UsdGeom, Vt
 
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.ir import Figure, Scene
-from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks, pose_figure
+from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks
+from marionette_lang.runtime.rotations import continuous, matrix_quaternions
 from marionette_lang.runtime.skeleton import Skeleton
-from marionette_lang.runtime.skinning import pose_points, pose_vectors
+from marionette_lang.runtime.skinning import runs
+from marionette_lang.usd.material import MATERIAL, bind_material, write_material
 from marionette_lang.usd.specs import attr
 
 CLOUD_WIDTH = 0.006  # metres: the diameter of every cloud point
 STICK_WIDTH = 0.01  # metres: the width of every stick
+XFORM_OPS = ("xformOp:translate", "xformOp:orient")
 
 T = Sdf.ValueTypeNames
 
 
 @dataclass(frozen=True)
+class Part:
+    """One child prim: the segment it draws (its name and joint) and its points, `[start, stop)`."""
+
+    name: str
+    joint: int
+    start: int
+    stop: int
+
+
+@dataclass(frozen=True)
 class FigureGeometry:
-    """A figure's cloud and sticks: points in their joints' frames, and at the bind pose."""
+    """A figure's cloud and sticks: points in their joints' frames, and the children they make."""
 
     cloud_local: np.ndarray  # (N, 3) float64, each point in its joint's frame
     cloud_joint: np.ndarray  # (N,) int, the joint each point follows (grouped in runs)
@@ -42,6 +57,7 @@ class FigureGeometry:
     stick_local: np.ndarray  # (2S, 3) float64: each stick's two ends, in its joint's frame
     stick_joint: np.ndarray  # (2S,) int
     stick_color: tuple[float, float, float]
+    joint_names: tuple[str, ...]  # each joint's last path name: its segment's
 
     @property
     def cloud_count(self) -> int:
@@ -51,12 +67,20 @@ class FigureGeometry:
     def stick_count(self) -> int:
         return len(self.stick_local) // 2
 
+    def cloud_parts(self) -> list[Part]:
+        return [Part(self.joint_names[j], j, a, b) for a, b, j in runs(self.cloud_joint)]
+
+    def stick_parts(self) -> list[Part]:
+        return [Part(self.joint_names[j], j, 2 * i, 2 * i + 2) for i, j in enumerate(self.stick_joint[::2].tolist())]
+
 
 def figure_geometry(figure: Figure, skel: Skeleton) -> FigureGeometry:
     cloud, cloud_joint = figure_cloud(figure, skel)
     ends, stick_joint = figure_sticks(figure, skel)
+    colour = figure.styles.stick.colour or figure.styles.cloud.bone
     return FigureGeometry(cloud.local, cloud_joint, cloud.normals, cloud.colors.astype(np.float32),
-                          ends.reshape(-1, 3), np.repeat(stick_joint, 2), figure.styles.cloud.bone)
+                          ends.reshape(-1, 3), np.repeat(stick_joint, 2), colour,
+                          tuple(p.rsplit("/", 1)[-1] for p in skel.paths))
 
 
 def expected_counts(figure: Figure, skel: Skeleton) -> tuple[int, int]:
@@ -78,9 +102,9 @@ def bake_fits(scene: Scene, budget: int | None, diags: Diagnostics) -> bool:
     points = bake_points(scene)
     diags.error("E052", f"--bake: scene `{scene.name}` needs about {size(need)} for its per-frame points "
                 f"({scene.frame_count} frames x {points:,} points), over the memory budget of {size(limit)}",
-                scene.span, "compile without --bake (consumers with UsdSkel skin the points themselves), "
-                "lower the clouds' `points`, shorten `frames`, or raise the budget with --memory-budget BYTES "
-                "(or MARIONETTE_MEMORY_BUDGET)")
+                scene.span, "compile without --bake (the default compile moves each segment's points by its "
+                "transform), lower the clouds' `points`, shorten `frames`, or raise the budget with "
+                "--memory-budget BYTES (or MARIONETTE_MEMORY_BUDGET)")
     return False
 
 
@@ -89,88 +113,104 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float32) + np.float32(0)
 
 
+def _vec3(a: np.ndarray) -> Vt.Vec3fArray:
+    return Vt.Vec3fArray.FromNumpy(_f32(a))
+
+
 def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
     """The bounds of `points` padded by half the width, as UsdGeom computes a points extent."""
-    if len(points) == 0:  # an empty range, as UsdGeom computes it for no points
-        big = np.finfo(np.float32).max
-        return Vt.Vec3fArray.FromNumpy(np.array([[big] * 3, [-big] * 3], dtype=np.float32))
     pad = width / 2
-    box = np.stack([points.min(axis=0) - pad, points.max(axis=0) + pad])
-    return Vt.Vec3fArray.FromNumpy(_f32(box))
+    return _vec3(np.stack([points.min(axis=0) - pad, points.max(axis=0) + pad]))
 
 
-def _bind(prim: Sdf.PrimSpec, skeleton: Sdf.Path, joints: np.ndarray) -> None:
-    """Rigid UsdSkel binding: one joint per point with weight 1, identity geomBindTransform."""
-    prim.SetInfo("apiSchemas", Sdf.TokenListOp.CreateExplicit(["SkelBindingAPI"]))
-    count = len(joints)
-    attr(prim, "primvars:skel:geomBindTransform", T.Matrix4d, Gf.Matrix4d(1.0))
-    attr(prim, "primvars:skel:jointIndices", T.IntArray,
-         Vt.IntArray.FromNumpy(np.ascontiguousarray(joints, dtype=np.int32)),
-         interpolation=UsdGeom.Tokens.vertex, element_size=1)
-    attr(prim, "primvars:skel:jointWeights", T.FloatArray, Vt.FloatArray.FromNumpy(np.ones(count, np.float32)),
-         interpolation=UsdGeom.Tokens.vertex, element_size=1)
-    rel = Sdf.RelationshipSpec(prim, "skel:skeleton", False)
-    rel.targetPathList.explicitItems = [skeleton]
+def _rigid(m: np.ndarray, points: np.ndarray, translate: bool = True) -> np.ndarray:
+    """`points` (N, 3) through one (4, 4) column-vector transform (or only its rotation)."""
+    out = points @ m[:3, :3].T
+    return out + m[:3, 3] if translate else out
 
 
-def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray,
-                   transforms: np.ndarray | None = None, times: list[float] | None = None) -> None:
-    """`Cloud` and `Sticks` under the SkelRoot spec `root`; `bind` is (J, 4, 4) skeleton space.
+class Motion:
+    """What the children follow: every joint's skeleton-space transform at every time, and each
+    joint's as USD values, made once and shared by its cloud and stick prims."""
 
-    With `transforms` ((F, J, 4, 4) skeleton space, one per time in `times`) the prims are
-    baked: posed points at every time, no skel binding."""
-    skeleton = root.path.AppendChild("Skeleton")
-    baked = transforms is not None
-    cloud_bind = pose_points(geo.cloud_local, geo.cloud_joint, bind)
-    cloud = Sdf.PrimSpec(root, "Cloud", Sdf.SpecifierDef, "Points")
-    points = attr(cloud, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(cloud_bind)))
-    normals = attr(cloud, "normals", T.Normal3fArray,
-                   Vt.Vec3fArray.FromNumpy(_f32(pose_vectors(geo.cloud_normals, geo.cloud_joint, bind))),
-                   interpolation=UsdGeom.Tokens.vertex)
-    # One width per point rather than a constant one: UsdGeom's own extent computation for
-    # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
-    attr(cloud, "widths", T.FloatArray,
-         Vt.FloatArray.FromNumpy(np.full(geo.cloud_count, CLOUD_WIDTH, dtype=np.float32)),
-         interpolation=UsdGeom.Tokens.vertex)
-    attr(cloud, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray.FromNumpy(_f32(geo.cloud_colors)),
-         interpolation=UsdGeom.Tokens.vertex)
-    extent = attr(cloud, "extent", T.Float3Array, _extent(cloud_bind, CLOUD_WIDTH))
-    if baked:
-        assert times is not None
-        _bake(layer, points.path, extent.path, geo.cloud_local, geo.cloud_joint, CLOUD_WIDTH, transforms, times,
-              (normals.path, geo.cloud_normals))
-    else:
-        _bind(cloud, skeleton, geo.cloud_joint)
+    def __init__(self, world: np.ndarray, times: list[float]):
+        self.times = times
+        self.world = world  # (F, J, 4, 4) float64
+        quats = continuous(matrix_quaternions(world[..., :3, :3]))  # x y z w, as GfQuatf lies in memory
+        self._translations = _f32(np.swapaxes(world[..., :3, 3], 0, 1))  # (J, F, 3)
+        self._orients = _f32(np.swapaxes(quats, 0, 1))  # (J, F, 4)
+        self._values: dict[int, tuple[list[Gf.Vec3f], list[Gf.Quatf]]] = {}
 
-    stick_bind = pose_points(geo.stick_local, geo.stick_joint, bind)
-    sticks = Sdf.PrimSpec(root, "Sticks", Sdf.SpecifierDef, "BasisCurves")
-    attr(sticks, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
-    attr(sticks, "curveVertexCounts", T.IntArray, Vt.IntArray.FromNumpy(np.full(geo.stick_count, 2, np.int32)))
-    points = attr(sticks, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(_f32(stick_bind)))
-    attr(sticks, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
-    attr(sticks, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)]),
-         interpolation=UsdGeom.Tokens.constant)
-    extent = attr(sticks, "extent", T.Float3Array, _extent(stick_bind, STICK_WIDTH))
-    if baked:
-        assert times is not None
-        _bake(layer, points.path, extent.path, geo.stick_local, geo.stick_joint, STICK_WIDTH, transforms, times)
-    else:
-        _bind(sticks, skeleton, geo.stick_joint)
+    def values(self, joint: int) -> tuple[list[Gf.Vec3f], list[Gf.Quatf]]:
+        """The joint's translations and orientations at every time."""
+        if joint not in self._values:
+            self._values[joint] = (list(Vt.Vec3fArray.FromNumpy(self._translations[joint])),
+                                   list(Vt.QuatfArray.FromNumpy(self._orients[joint])))
+        return self._values[joint]
 
 
-def _bake(layer: Sdf.Layer, points: Sdf.Path, extent: Sdf.Path, local: np.ndarray, joints: np.ndarray,
-          width: float, transforms: np.ndarray, times: list[float],
-          normals: tuple[Sdf.Path, np.ndarray] | None = None) -> None:
-    """Posed points (and normals) and their extent at every time: `--bake`'s per-frame samples."""
+def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion) -> None:
+    """The joint's transform as `xformOp:translate` and `xformOp:orient` samples at every time."""
+    translate = attr(prim, XFORM_OPS[0], T.Float3).path
+    orient = attr(prim, XFORM_OPS[1], T.Quatf).path
+    attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
     set_sample = layer.SetTimeSample
-    for t, m in zip(times, transforms, strict=True):
-        posed = pose_points(local, joints, m)
-        set_sample(points, t, Vt.Vec3fArray.FromNumpy(_f32(posed)))
-        if normals is not None:
-            set_sample(normals[0], t, Vt.Vec3fArray.FromNumpy(_f32(pose_vectors(normals[1], joints, m))))
+    translations, orients = move.values(joint)
+    for t, xyz, quat in zip(move.times, translations, orients, strict=True):
+        set_sample(translate, t, xyz)
+        set_sample(orient, t, quat)
+
+
+def _place(layer: Sdf.Layer, prim: Sdf.PrimSpec, part: Part, local: np.ndarray, bind: np.ndarray, width: float,
+           move: Motion, bake: bool, normals: np.ndarray | None = None) -> None:
+    """A child's points (and normals) and extent, moved by its joint's transform or, baked, posed at every time."""
+    j = part.joint
+    rest = _rigid(bind[j], local) if bake else local
+    points = attr(prim, "points", T.Point3fArray, _vec3(rest)).path
+    normal_path = None
+    if normals is not None:
+        value = _vec3(_rigid(bind[j], normals, False) if bake else normals)
+        normal_path = attr(prim, "normals", T.Normal3fArray, value, interpolation=UsdGeom.Tokens.vertex).path
+    extent = attr(prim, "extent", T.Float3Array, _extent(rest, width)).path
+    if not bake:
+        _animate(layer, prim, j, move)
+        return
+    set_sample = layer.SetTimeSample
+    for t, m in zip(move.times, move.world[:, j], strict=True):
+        posed = _rigid(m, local)
+        set_sample(points, t, _vec3(posed))
+        if normal_path is not None:
+            set_sample(normal_path, t, _vec3(_rigid(m, normals, False)))  # type: ignore[arg-type]
         set_sample(extent, t, _extent(posed, width))
 
 
-def posed_transforms(figure: Figure, frames: np.ndarray) -> np.ndarray:
-    """(F, J, 4, 4) skeleton-space transforms: the runtime's, for `--bake`."""
-    return pose_figure(figure, frames).transforms
+def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
+                   bake: bool = False) -> None:
+    """`Cloud` and `Sticks` under the SkelRoot spec `root`, and the `Looks/DisplayColor` material
+    both are bound to; `bind` is (J, 4, 4) skeleton space, `move` every joint at every time."""
+    material = root.path.AppendPath(MATERIAL)
+    cloud = Sdf.PrimSpec(root, "Cloud", Sdf.SpecifierDef, "Xform")
+    bind_material(cloud, material)
+    for part in geo.cloud_parts():
+        prim = Sdf.PrimSpec(cloud, part.name, Sdf.SpecifierDef, "Points")
+        span = slice(part.start, part.stop)
+        count = part.stop - part.start
+        # One width per point rather than a constant one: UsdGeom's own extent computation for
+        # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
+        attr(prim, "widths", T.FloatArray, Vt.FloatArray.FromNumpy(np.full(count, CLOUD_WIDTH, dtype=np.float32)),
+             interpolation=UsdGeom.Tokens.vertex)
+        attr(prim, "primvars:displayColor", T.Color3fArray, _vec3(geo.cloud_colors[span]),
+             interpolation=UsdGeom.Tokens.vertex)
+        _place(layer, prim, part, geo.cloud_local[span], bind, CLOUD_WIDTH, move, bake, geo.cloud_normals[span])
+
+    sticks = Sdf.PrimSpec(root, "Sticks", Sdf.SpecifierDef, "Xform")
+    bind_material(sticks, material)
+    colour = Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)])
+    for part in geo.stick_parts():
+        prim = Sdf.PrimSpec(sticks, part.name, Sdf.SpecifierDef, "BasisCurves")
+        attr(prim, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
+        attr(prim, "curveVertexCounts", T.IntArray, Vt.IntArray([2]))
+        attr(prim, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
+        attr(prim, "primvars:displayColor", T.Color3fArray, colour, interpolation=UsdGeom.Tokens.constant)
+        _place(layer, prim, part, geo.stick_local[part.start:part.stop], bind, STICK_WIDTH, move, bake)
+    assert write_material(root) == material

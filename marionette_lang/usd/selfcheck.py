@@ -12,7 +12,7 @@ from pxr import Sdf
 
 from marionette_lang.core.ir import Scene
 from marionette_lang.usd.arrays import FigureArrays
-from marionette_lang.usd.geometry import expected_counts
+from marionette_lang.usd.geometry import XFORM_OPS, expected_counts
 
 
 class SelfCheckError(RuntimeError):
@@ -22,8 +22,9 @@ class SelfCheckError(RuntimeError):
 def check_layer(path: Path, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:
     """Every animated attribute has one sample at each frame of the scene, each with one
     element per joint, and the joint list matches the skeleton. Each figure's `Cloud` and
-    `Sticks` hold one value per point in every per-point array (and, baked, in every frame's
-    sample), one curve of two vertices per stick, and the binding only when not baked.
+    `Sticks` children hold one value per point in every per-point array (and, baked, in every
+    frame's sample), all the cloud's points between them, one child of one two-vertex curve per
+    stick, and their transforms at every frame unless baked.
 
     Each attribute's samples are read in one call (its `timeSamples` field) rather than
     one query per frame: the same check of every sample, in about half the time."""
@@ -50,12 +51,18 @@ def check_layer(path: Path, scene: Scene, arrays: list[FigureArrays], bake: bool
                 raise SelfCheckError(f"{attr_path} at {bad}: wrong number of joints")
         cloud_count, stick_count = expected_counts(figure, arr.skel)
         root = Sdf.Path(f"/{scene.name}/{figure.name}")
-        _check_geometry(layer, root.AppendChild("Cloud"), cloud_count, ("normals", "widths", "primvars:displayColor"),
-                        ("points", "normals"), expected, bake)
-        _check_geometry(layer, root.AppendChild("Sticks"), 2 * stick_count, (), ("points",), expected, bake)
-        counts = layer.GetAttributeAtPath(root.AppendChild("Sticks").AppendProperty("curveVertexCounts"))
-        if counts is None or counts.default is None or list(counts.default) != [2] * stick_count:
-            raise SelfCheckError(f"{root}/Sticks: curveVertexCounts is not {stick_count} curves of 2 vertices")
+        cloud = _check_parts(layer, root.AppendChild("Cloud"), "Points", ("normals", "widths", "primvars:displayColor"),
+                             ("points", "normals"), expected, bake)
+        if sum(cloud) != cloud_count:
+            raise SelfCheckError(f"{root}/Cloud: {sum(cloud)} points in its children, expected {cloud_count}")
+        sticks = _check_parts(layer, root.AppendChild("Sticks"), "BasisCurves", (), ("points",), expected, bake)
+        if sticks != [2] * stick_count:
+            raise SelfCheckError(f"{root}/Sticks: {len(sticks)} children of {sticks} points, expected "
+                                 f"{stick_count} sticks of 2")
+        for child in layer.GetPrimAtPath(root.AppendChild("Sticks")).nameChildren:
+            counts = layer.GetAttributeAtPath(child.path.AppendProperty("curveVertexCounts"))
+            if counts is None or counts.default is None or list(counts.default) != [2]:
+                raise SelfCheckError(f"{child.path}: curveVertexCounts is not one curve of 2 vertices")
 
 
 def _length(layer: Sdf.Layer, path: Sdf.Path) -> int | None:
@@ -63,31 +70,50 @@ def _length(layer: Sdf.Layer, path: Sdf.Path) -> int | None:
     return None if spec is None or spec.default is None else len(spec.default)
 
 
-def _check_geometry(layer: Sdf.Layer, prim_path: Sdf.Path, count: int, per_point: tuple[str, ...],
-                    animated: tuple[str, ...], expected: list[float], bake: bool) -> None:
-    prim = layer.GetPrimAtPath(prim_path)
-    if prim is None:
-        raise SelfCheckError(f"{prim_path}: missing")
-    bound = prim.HasInfo("apiSchemas") or any(p.name.startswith(("skel:", "primvars:skel:")) for p in prim.properties)
-    if bake == bound:
-        raise SelfCheckError(f"{prim_path}: " + ("baked but still bound to the skeleton" if bake
-                                                 else "not bound to the skeleton"))
-    skel = ("primvars:skel:jointIndices", "primvars:skel:jointWeights")
-    for name in ("points", *per_point, *(() if bake else skel)):
-        got = _length(layer, prim_path.AppendProperty(name))
-        if got != count:
-            raise SelfCheckError(f"{prim_path}.{name}: {got} elements, expected {count}")
-    if _length(layer, prim_path.AppendProperty("extent")) != 2:
-        raise SelfCheckError(f"{prim_path}.extent: not two corners")
-    if not bake:
-        return
-    for name in (*animated, "extent"):
-        attr_path = prim_path.AppendProperty(name)
-        spec = layer.GetAttributeAtPath(attr_path)
-        samples = spec.GetInfo("timeSamples") if spec is not None and spec.HasInfo("timeSamples") else {}
-        if sorted(samples) != expected:
-            raise SelfCheckError(f"{attr_path}: {len(samples)} time samples, expected {len(expected)}")
-        want = 2 if name == "extent" else count
-        if set(map(len, samples.values())) != {want}:
-            bad = next(t for t, v in sorted(samples.items()) if len(v) != want)
-            raise SelfCheckError(f"{attr_path} at {bad}: {len(samples[bad])} elements, expected {want}")
+def _samples(layer: Sdf.Layer, path: Sdf.Path, expected: list[float], want: int | None) -> None:
+    """One sample at every expected time, each of `want` elements (None: a single value)."""
+    spec = layer.GetAttributeAtPath(path)
+    samples = spec.GetInfo("timeSamples") if spec is not None and spec.HasInfo("timeSamples") else {}
+    if sorted(samples) != expected:
+        raise SelfCheckError(f"{path}: {len(samples)} time samples, expected {len(expected)}")
+    if want is not None and set(map(len, samples.values())) != {want}:
+        bad = next(t for t, v in sorted(samples.items()) if len(v) != want)
+        raise SelfCheckError(f"{path} at {bad}: {len(samples[bad])} elements, expected {want}")
+
+
+def _check_parts(layer: Sdf.Layer, scope: Sdf.Path, type_name: str, per_point: tuple[str, ...],
+                 animated: tuple[str, ...], expected: list[float], bake: bool) -> list[int]:
+    """The scope's children: each of `type_name`, one value per point in every per-point array,
+    moved by time-sampled xform ops (or, baked, with every animated array sampled at every time),
+    and bound to no skeleton. Returns each child's point count."""
+    spec = layer.GetPrimAtPath(scope)
+    if spec is None:
+        raise SelfCheckError(f"{scope}: missing")
+    counts = []
+    for prim in spec.nameChildren:
+        path = prim.path
+        if prim.typeName != type_name:
+            raise SelfCheckError(f"{path}: a {prim.typeName or 'typeless prim'}, expected {type_name}")
+        if prim.HasInfo("apiSchemas") or any(p.name.startswith(("skel:", "primvars:skel:")) for p in prim.properties):
+            raise SelfCheckError(f"{path}: bound to a skeleton (the cloud and sticks move by transforms)")
+        count = _length(layer, path.AppendProperty("points"))
+        if not count:
+            raise SelfCheckError(f"{path}.points: missing or empty")
+        for name in per_point:
+            got = _length(layer, path.AppendProperty(name))
+            if got != count:
+                raise SelfCheckError(f"{path}.{name}: {got} elements, expected {count}")
+        if _length(layer, path.AppendProperty("extent")) != 2:
+            raise SelfCheckError(f"{path}.extent: not two corners")
+        moved = [p for p in XFORM_OPS if layer.GetAttributeAtPath(path.AppendProperty(p)) is not None]
+        if bake and moved:
+            raise SelfCheckError(f"{path}: baked but still moved by {', '.join(moved)}")
+        if bake:
+            for name in animated:
+                _samples(layer, path.AppendProperty(name), expected, count)
+            _samples(layer, path.AppendProperty("extent"), expected, 2)
+        else:
+            for name in XFORM_OPS:
+                _samples(layer, path.AppendProperty(name), expected, None)
+        counts.append(count)
+    return counts

@@ -111,9 +111,10 @@ def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
 
 
 def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:
-    """The whole scene into `layer`; each figure's `Cloud` and `Sticks` follow its Skeleton
-    (skinned, or with `bake` posed at every frame: see `usd.geometry`)."""
-    from marionette_lang.usd.geometry import figure_geometry, posed_transforms, write_geometry
+    """The whole scene into `layer`; each figure's `Cloud` and `Sticks` follow its joints
+    (each segment's prim moved by its joint's transform, or with `bake` posed at every frame:
+    see `usd.geometry`)."""
+    from marionette_lang.usd.geometry import Motion, figure_geometry, write_geometry
 
     frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
     with Sdf.ChangeBlock():
@@ -129,8 +130,7 @@ def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake
         for figure, figure_arr in zip(scene.figures, arrays, strict=True):
             _figure(layer, top, figure, figure_arr, frames)
             write_geometry(layer, top.nameChildren[figure.name], figure_geometry(figure, figure_arr.skel),
-                           figure_arr.bind_world, posed_transforms(figure, frames) if bake else None,
-                           frames.tolist())
+                           figure_arr.bind_world, Motion(figure_arr.world, frames.tolist()), bake)
         for camera in scene.cameras:
             _camera(top, camera)
 
