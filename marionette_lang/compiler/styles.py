@@ -1,5 +1,8 @@
 """Drawing styles (issue 3): `style cloud { ... }` and `style stick { ... }`.
 
+Colours are `"#rrggbb"` strings (sRGB), kept as linear RGB: the cloud's `flesh` and `bone`, the
+sticks' `colour` (also spelt `color`; without it the sticks take the cloud's `bone`).
+
 A scene's style blocks apply to all its figures; a figure's own blocks override them
 option by option. The first style a figure (or else its scene) names is the one drawn
 by default; with none named it is `stick`. USD always carries both.
@@ -21,8 +24,9 @@ from marionette_lang.core.names import did_you_mean
 
 DEFAULT_MAX_POINTS = 5_000_000
 KINDS = ("cloud", "stick")
-VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ()}
+VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ("colour",)}
 FLAGS = {"cloud": (), "stick": ("handless", "footless")}
+SPELLINGS = {"color": "colour"}  # another spelling of an option, read as the option
 _HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
 
 
@@ -69,7 +73,7 @@ class StyleReader:
 
     def _option(self, path: str, opt: Tree, kind: str) -> tuple[str, str | None, Span] | None:
         name_tok = opt.children[0]
-        name = str(name_tok)
+        name = SPELLINGS.get(str(name_tok), str(name_tok))
         value = str(opt.children[1]) if len(opt.children) > 1 else None
         where = span(path, opt)
         known = VALUED[kind] + FLAGS[kind]
@@ -92,10 +96,8 @@ class StyleReader:
         name, value, where = got
         assert value is not None
         if name in ("flesh", "bone"):
-            if not _HEX.fullmatch(value):
-                self.diags.error("E073", f"`{value}` is not a colour", where, 'write a colour as "#rrggbb"')
-                return cloud
-            return replace(cloud, **{name: srgb_to_linear(value)})
+            colour = self._colour(value, where)
+            return cloud if colour is None else replace(cloud, **{name: colour})
         if value.startswith('"'):
             self.diags.error("E073", f"`{name}` takes a number, not a string", where, _EXAMPLES[name])
             return cloud
@@ -126,13 +128,25 @@ class StyleReader:
             return cloud
         return replace(cloud, **{name: int(count)})
 
+    def _colour(self, value: str, where: Span) -> Vec3 | None:
+        """A `"#rrggbb"` value as linear RGB; E073 for anything else."""
+        if not _HEX.fullmatch(value):
+            self.diags.error("E073", f"`{value}` is not a colour", where, 'write a colour as "#rrggbb"')
+            return None
+        return srgb_to_linear(value)
+
     def _stick_option(self, path: str, opt: Tree, stick: StickStyle) -> StickStyle:
         got = self._option(path, opt, "stick")
         if got is None:
             return stick
-        return replace(stick, **{got[0]: True})
+        name, value, where = got
+        if name == "colour":
+            assert value is not None
+            colour = self._colour(value, where)
+            return stick if colour is None else replace(stick, colour=colour)
+        return replace(stick, **{name: True})
 
 
 _EXAMPLES = {"points": "for example `points 20000`", "seed": "for example `seed 7`",
              "bones": "for example `bones 30%`", "flesh": 'for example `flesh "#7a4b3a"`',
-             "bone": 'for example `bone "#f2f2f2"`'}
+             "bone": 'for example `bone "#f2f2f2"`', "colour": 'for example `colour "#3a5f8a"`'}

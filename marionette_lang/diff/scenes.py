@@ -95,6 +95,8 @@ def _styles(a: Styles, b: Styles) -> list[str]:
 
 
 def _style_value(value: object) -> str:
+    if value is None:  # a stick colour not given: the cloud's bone colour
+        return "bone"
     if isinstance(value, tuple):
         return " ".join(num(v) for v in value)
     return str(value).lower() if isinstance(value, bool) else num(value) if isinstance(value, float) else str(value)

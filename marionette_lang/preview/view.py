@@ -31,6 +31,15 @@ TRACE_WIDTH = 1.0
 TRACE_TICK_SIZE = 3.0
 
 
+def stick_colour(figure: Figure) -> tuple[float, float, float]:
+    """The sticks' sRGB colour: the style's `colour` when given (linear, as USD has it), else STICK_COLOUR."""
+    given = figure.styles.stick.colour
+    if given is None:
+        return STICK_COLOUR
+    r, g, b = linear_to_srgb(np.array(given)).tolist()
+    return (r, g, b)
+
+
 @dataclass
 class FigureView:
     figure: Figure
@@ -117,7 +126,7 @@ class SceneView:
                 plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=POINT_SIZE,
                                  style="points", lighting=False, name=f"{view.figure.name}/cloud")
             else:
-                plotter.add_mesh(view.mesh, color=STICK_COLOUR, line_width=LINE_WIDTH, lighting=False,
+                plotter.add_mesh(view.mesh, color=stick_colour(view.figure), line_width=LINE_WIDTH, lighting=False,
                                  name=f"{view.figure.name}/sticks")
         self.apply_camera()
 
