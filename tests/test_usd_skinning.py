@@ -1,11 +1,13 @@
-"""The `Cloud` and `Sticks` prims: pxr's skinning of them against our runtime, and `--bake`.
+"""The `Cloud` and `Sticks` prims: pxr's evaluation of them against our runtime, and `--bake`.
 
-Every example is compiled through the command line (skinned, and with `--bake`) and read back
-with pxr. The acceptance line of issue 3: UsdSkel's own skinning (the skinning query, and
-`UsdSkel.BakeSkinning`) of both prims equals the runtime's posed points
-(`runtime.skinning.pose_points` with `runtime.evaluate`'s transforms) within 1e-5 m at every
-frame. The cloud's properties (determinism, volume shares, colours, normals) are checked on the
-file, against numbers this file works out from the body itself.
+Every example is compiled through the command line (default, and with `--bake`) and read back
+with pxr. Both prims are Xforms holding one child per segment (Points under `Cloud`, a one-curve
+BasisCurves under `Sticks`), each moved by its joint's transform (issue 15: Blender and TinyUSDZ
+evaluate transforms, not the skinning of points). The acceptance line of issue 3 stays: pxr's
+evaluation of the points (each child's points through its transform) equals the runtime's posed
+points (`runtime.skinning.pose_points` with `runtime.evaluate`'s transforms) within 1e-5 m at
+every frame. The cloud's properties (determinism, volume shares, colours, normals) are checked
+on the file, against numbers this file works out from the body itself.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, UsdValidation
+from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdSkel, UsdValidation
 
 from marionette_lang.cli import main as cli_main
 from marionette_lang.compiler import compile_path
@@ -99,126 +101,198 @@ def vec3(value: object) -> np.ndarray:
     return np.array(value, dtype=np.float64).reshape(-1, 3)
 
 
+def children(stage: Usd.Stage, figure: str, prim: str) -> list[Usd.Prim]:
+    """The segment prims of a figure's `Cloud` or `Sticks` (`figure` is the SkelRoot's path)."""
+    scope = stage.GetPrimAtPath(f"{figure}/{prim}")
+    assert scope and scope.GetTypeName() == "Xform", f"{figure}/{prim} is an Xform"
+    return list(scope.GetChildren())
+
+
+def joint_index(stage: Usd.Stage, figure: str) -> dict[str, int]:
+    """Each joint's last path name (its segment's) -> its index in the Skeleton's joints."""
+    joints = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{figure}/Skeleton")).GetJointsAttr().Get()
+    return {str(j).rsplit("/", 1)[-1]: i for i, j in enumerate(joints)}
+
+
+def owners(stage: Usd.Stage, figure: str, prim: str) -> np.ndarray:
+    """The joint each point of the prim's children follows: its child's segment's joint."""
+    index = joint_index(stage, figure)
+    return np.concatenate([np.full(len(UsdGeom.PointBased(c).GetPointsAttr().Get()), index[c.GetName()])
+                           for c in children(stage, figure, prim)] or [np.zeros(0, int)])
+
+
+def evaluated(stage: Usd.Stage, figure: str, prim: str, frame: float, attr: str = "points") -> np.ndarray:
+    """pxr's evaluation of the children's points (or normals, rotated only) at `frame`, in the
+    SkelRoot's space: each child's authored values through its transform relative to the figure."""
+    cache, root = UsdGeom.XformCache(Usd.TimeCode(frame)), stage.GetPrimAtPath(figure)
+    out = []
+    for child in children(stage, figure, prim):
+        m = np.array(cache.ComputeRelativeTransform(child, root)[0])  # row vectors
+        values = vec3(child.GetAttribute(attr).Get(Usd.TimeCode(frame)))
+        out.append(values @ m[:3, :3] + (m[3, :3] if attr == "points" else 0.0))
+    return np.concatenate(out) if out else np.zeros((0, 3))
+
+
 # ------------------------------------------------------------------------------------------------
-# The acceptance line: pxr's skinning equals our runtime's posed points at every frame
+# The acceptance line: pxr's evaluation equals our runtime's posed points at every frame
 # ------------------------------------------------------------------------------------------------
 
-def test_skinning_query_equals_runtime_at_every_frame(example: Example) -> None:
+def test_transforms_pose_the_points_as_the_runtime_at_every_frame(example: Example) -> None:
     stage = Usd.Stage.Open(str(example.skinned))
-    cache = UsdSkel.Cache()
     checked = 0
     for name, rt in example.figures.items():
-        root = UsdSkel.Root(stage.GetPrimAtPath(f"/{example.scene.name}/{name}"))
-        assert root, "the figure is a SkelRoot"
-        cache.Populate(root, Usd.PrimDefaultPredicate)
-        bindings = cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate)
-        assert len(bindings) == 1
-        binding = bindings[0]
-        assert binding.GetSkeleton().GetPrim().GetPath() == Sdf.Path(f"/{example.scene.name}/{name}/Skeleton")
-        skel_query = cache.GetSkelQuery(binding.GetSkeleton())
-        targets = {q.GetPrim().GetName(): q for q in binding.GetSkinningTargets()}
-        assert sorted(targets) == sorted(PRIMS), "both prims are skinned by this skeleton"
-        for prim_name, query in targets.items():
-            assert query.HasJointInfluences() and query.GetNumInfluencesPerComponent() == 1
-            assert query.GetInterpolation() == UsdGeom.Tokens.vertex
-            assert query.GetGeomBindTransform() == Gf.Matrix4d(1.0)
-            rest = UsdGeom.PointBased(query.GetPrim()).GetPointsAttr().Get()
-            assert len(rest) == len(rt.local[prim_name][0]) > 0
+        figure = f"/{example.scene.name}/{name}"
+        for prim_name in PRIMS:
+            assert np.array_equal(owners(stage, figure, prim_name), rt.local[prim_name][1])
+            assert len(rt.local[prim_name][0]) > 0
             for i, frame in enumerate(example.frames):
-                xforms = skel_query.ComputeSkinningTransforms(frame)
-                points = type(rest)(rest)
-                assert query.ComputeSkinnedPoints(xforms, points, frame)
-                err = np.abs(vec3(points) - rt.points(prim_name, i)).max()
+                err = np.abs(evaluated(stage, figure, prim_name, frame) - rt.points(prim_name, i)).max()
                 assert err < TOL, f"{name}/{prim_name} frame {frame}: pxr and runtime differ by {err:.2e} m"
                 checked += 1
     assert checked == len(example.figures) * len(PRIMS) * len(example.frames)
 
 
-def test_bake_skinning_equals_runtime_at_every_frame(example: Example, tmp_path: Path) -> None:
-    """`UsdSkel.BakeSkinning` on a copy: points, and the cloud's normals too."""
-    copy = tmp_path / example.skinned.name
-    shutil.copy(example.skinned, copy)
-    stage = Usd.Stage.Open(str(copy))
-    assert UsdSkel.BakeSkinning(stage.Traverse())
-    frames = example.frames.tolist()
-    for name, rt in example.figures.items():
-        for prim_name in PRIMS:
-            attr = UsdGeom.PointBased(stage.GetPrimAtPath(prim_path(example, name, prim_name))).GetPointsAttr()
-            assert attr.GetTimeSamples() == frames or len(frames) == 1
-            for i, frame in enumerate(frames):
-                err = np.abs(vec3(attr.Get(frame)) - rt.points(prim_name, i)).max()
-                assert err < TOL, f"{name}/{prim_name} frame {frame}: {err:.2e} m"
-        normals = UsdGeom.PointBased(stage.GetPrimAtPath(prim_path(example, name, "Cloud"))).GetNormalsAttr()
-        owner = rt.local["Cloud"][1]
-        for i, frame in enumerate(frames):
-            want = pose_vectors(rt.normals, owner, rt.posed.transforms[i])
-            assert np.abs(vec3(normals.Get(frame)) - want).max() < TOL, f"{name} normals at frame {frame}"
-
-
-# ------------------------------------------------------------------------------------------------
-# The prims: types, binding, array sizes, extents
-# ------------------------------------------------------------------------------------------------
-
-def test_prims_and_binding(example: Example) -> None:
+def test_normals_turn_with_their_joints_at_every_frame(example: Example) -> None:
     stage = Usd.Stage.Open(str(example.skinned))
     for name, rt in example.figures.items():
-        root = stage.GetPrimAtPath(f"/{example.scene.name}/{name}")
-        assert [c.GetName() for c in root.GetChildren()] == ["Skeleton", *PRIMS]
-        skeleton = f"/{example.scene.name}/{name}/Skeleton"
-        cloud = UsdGeom.Points(root.GetChild("Cloud"))
-        sticks = UsdGeom.BasisCurves(root.GetChild("Sticks"))
-        assert cloud and sticks
-        assert sticks.GetTypeAttr().Get() == UsdGeom.Tokens.linear
+        owner = rt.local["Cloud"][1]
+        for i, frame in enumerate(example.frames):
+            want = pose_vectors(rt.normals, owner, rt.posed.transforms[i])
+            got = evaluated(stage, f"/{example.scene.name}/{name}", "Cloud", frame, "normals")
+            assert np.abs(got - want).max() < TOL, f"{name} normals at frame {frame}"
+
+
+def test_no_prim_is_left_to_usdskel_skinning(example: Example, tmp_path: Path) -> None:
+    """Nothing is bound to the skeleton, so a UsdSkel consumer poses the points only through
+    their transforms, as every other one does: `UsdSkel.BakeSkinning` finds nothing to skin."""
+    stage = Usd.Stage.Open(str(example.skinned))
+    cache = UsdSkel.Cache()
+    for name in example.figures:
+        root = UsdSkel.Root(stage.GetPrimAtPath(f"/{example.scene.name}/{name}"))
+        cache.Populate(root, Usd.PrimDefaultPredicate)
+        targets = [q for b in cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate) for q in b.GetSkinningTargets()]
+        assert targets == []
+    copy = tmp_path / example.skinned.name
+    shutil.copy(example.skinned, copy)
+    baked = Usd.Stage.Open(str(copy))
+    UsdSkel.BakeSkinning(baked.Traverse())
+    for prim in baked.Traverse():
+        if prim.IsA(UsdGeom.PointBased):
+            assert UsdGeom.PointBased(prim).GetPointsAttr().GetTimeSamples() == [], prim.GetPath()
+
+
+# ------------------------------------------------------------------------------------------------
+# The prims: types, transforms, array sizes, extents, the material
+# ------------------------------------------------------------------------------------------------
+
+def test_prims_and_transforms(example: Example) -> None:
+    stage = Usd.Stage.Open(str(example.skinned))
+    frames = example.frames.tolist()
+    for name, rt in example.figures.items():
+        figure = f"/{example.scene.name}/{name}"
+        root = stage.GetPrimAtPath(figure)
+        assert [c.GetName() for c in root.GetChildren()] == ["Skeleton", *PRIMS, "Looks"]
+        segments = [s.name for s in rt.figure.body.segments]
+        cloud, sticks = children(stage, figure, "Cloud"), children(stage, figure, "Sticks")
+        # One child per segment that draws, named after it, in segment order.
+        for parts in (cloud, sticks):
+            names = [c.GetName() for c in parts]
+            assert names == sorted(names, key=segments.index)
         count = len(rt.local["Sticks"][0]) // 2
-        assert list(sticks.GetCurveVertexCountsAttr().Get()) == [2] * count
+        assert len(sticks) == count
+        for stick in sticks:
+            curves = UsdGeom.BasisCurves(stick)
+            assert curves.GetTypeAttr().Get() == UsdGeom.Tokens.linear
+            assert list(curves.GetCurveVertexCountsAttr().Get()) == [2]
+            assert curves.GetWidthsInterpolation() == UsdGeom.Tokens.constant and curves.GetWidthsAttr().Get()[0] > 0
         n = len(rt.local["Cloud"][0])
         assert n == rt.figure.styles.cloud.points
-        assert len(cloud.GetPointsAttr().Get()) == n
-        assert len(cloud.GetNormalsAttr().Get()) == n
-        assert cloud.GetNormalsInterpolation() == UsdGeom.Tokens.vertex
-        color = UsdGeom.PrimvarsAPI(cloud).GetPrimvar("displayColor")
-        assert color.GetInterpolation() == UsdGeom.Tokens.vertex and len(color.Get()) == n
-        assert cloud.GetWidthsInterpolation() == UsdGeom.Tokens.vertex and len(cloud.GetWidthsAttr().Get()) == n
-        assert min(cloud.GetWidthsAttr().Get()) > 0
-        assert sticks.GetWidthsInterpolation() == UsdGeom.Tokens.constant and sticks.GetWidthsAttr().Get()[0] > 0
-        for prim, want in ((cloud, n), (sticks, 2 * count)):
-            p = prim.GetPrim()
-            assert p.HasAPI(UsdSkel.BindingAPI)
-            binding = UsdSkel.BindingAPI(p)
-            assert binding.GetSkeletonRel().GetTargets() == [Sdf.Path(skeleton)]
-            indices, weights = binding.GetJointIndicesPrimvar(), binding.GetJointWeightsPrimvar()
-            assert indices.GetElementSize() == 1 and weights.GetElementSize() == 1
-            assert indices.GetInterpolation() == weights.GetInterpolation() == UsdGeom.Tokens.vertex
-            assert len(indices.Get()) == len(weights.Get()) == want
-            assert np.all(np.array(weights.Get()) == 1.0)
-            assert list(indices.Get()) == rt.local[prim.GetPrim().GetName()][1].tolist()
-            assert binding.GetGeomBindTransformAttr().Get() == Gf.Matrix4d(1.0)
-            # The authored extent bounds the bind-pose points, as UsdGeom computes it.
-            points, widths = prim.GetPointsAttr().Get(), prim.GetWidthsAttr().Get()
-            computed = (UsdGeom.Points if prim is cloud else UsdGeom.Curves).ComputeExtent(points, widths)
+        total = 0
+        for part in cloud:
+            points = UsdGeom.Points(part)
+            k = len(points.GetPointsAttr().Get())
+            total += k
+            assert len(points.GetNormalsAttr().Get()) == k and points.GetNormalsInterpolation() == UsdGeom.Tokens.vertex
+            color = UsdGeom.PrimvarsAPI(part).GetPrimvar("displayColor")
+            assert color.GetInterpolation() == UsdGeom.Tokens.vertex and len(color.Get()) == k
+            assert points.GetWidthsInterpolation() == UsdGeom.Tokens.vertex and len(points.GetWidthsAttr().Get()) == k
+            assert min(points.GetWidthsAttr().Get()) > 0
+        assert total == n
+        for part in cloud + sticks:
+            geom = UsdGeom.PointBased(part)
+            assert part.GetAppliedSchemas() == []
+            assert not [p for p in part.GetPropertyNames() if p.startswith(("skel:", "primvars:skel:"))]
+            # Moved by translate then orient, sampled at every frame, and nothing else.
+            ops = geom.GetOrderedXformOps()
+            assert [op.GetOpType() for op in ops] == [UsdGeom.XformOp.TypeTranslate, UsdGeom.XformOp.TypeOrient]
+            # A float translation; a double orientation (pxr evaluates a quatf at float precision).
+            precision = UsdGeom.XformOp
+            assert [op.GetPrecision() for op in ops] == [precision.PrecisionFloat, precision.PrecisionDouble]
+            assert all(op.GetTimeSamples() == frames for op in ops)
+            assert all(abs(op.Get(frames[0]).GetLength() - 1) < 1e-6 for op in ops[1:])
+            # The authored extent bounds the points in the prim's own space, as UsdGeom computes it.
+            kind = UsdGeom.Points if part.IsA(UsdGeom.Points) else UsdGeom.Curves
+            points, widths = geom.GetPointsAttr().Get(), kind(part).GetWidthsAttr().Get()
+            computed = kind.ComputeExtent(points, widths)
             assert computed is not None
-            assert np.allclose(np.array(prim.GetExtentAttr().Get()), np.array(computed), atol=1e-6)
-            plugin = UsdGeom.Boundable.ComputeExtentFromPlugins(UsdGeom.Boundable(p), Usd.TimeCode.Default())
-            assert np.allclose(np.array(prim.GetExtentAttr().Get()), np.array(plugin), atol=1e-6)
+            assert np.allclose(np.array(geom.GetExtentAttr().Get()), np.array(computed), atol=1e-6)
+            plugin = UsdGeom.Boundable.ComputeExtentFromPlugins(UsdGeom.Boundable(part), Usd.TimeCode.Default())
+            assert np.allclose(np.array(geom.GetExtentAttr().Get()), np.array(plugin), atol=1e-6)
+
+
+def test_orientations_are_sign_continuous(example: Example) -> None:
+    """Consecutive samples of each orient lie in one hemisphere, so a consumer interpolating
+    between frames turns the short way."""
+    stage = Usd.Stage.Open(str(example.skinned))
+    for name in example.figures:
+        for part in children(stage, f"/{example.scene.name}/{name}", "Cloud"):
+            op = UsdGeom.Xformable(part).GetOrderedXformOps()[1]
+            q = np.array([[*op.Get(t).GetImaginary(), op.Get(t).GetReal()] for t in op.GetTimeSamples()])
+            assert np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0), part.GetPath()
+
+
+def test_material_reads_display_color(example: Example) -> None:
+    """A UsdPreviewSurface whose diffuseColor comes from the `displayColor` primvar, bound to the
+    cloud and the sticks (and so to every child of theirs)."""
+    stage = Usd.Stage.Open(str(example.skinned))
+    for name, rt in example.figures.items():
+        figure = f"/{example.scene.name}/{name}"
+        material = UsdShade.Material(stage.GetPrimAtPath(f"{figure}/Looks/DisplayColor"))
+        assert material
+        surface = material.ComputeSurfaceSource()[0]
+        assert surface.GetIdAttr().Get() == "UsdPreviewSurface"
+        (source,) = surface.GetInput("diffuseColor").GetConnectedSources()[0]
+        reader = UsdShade.Shader(source.source.GetPrim())
+        assert reader.GetIdAttr().Get() == "UsdPrimvarReader_float3" and source.sourceName == "result"
+        assert reader.GetInput("varname").Get() == "displayColor"
+        for prim in PRIMS:
+            for part in [stage.GetPrimAtPath(f"{figure}/{prim}"), *children(stage, figure, prim)]:
+                bound, _ = UsdShade.MaterialBindingAPI(part).ComputeBoundMaterial()
+                assert bound.GetPath() == material.GetPath(), part.GetPath()
+        want = rt.figure.styles.stick.colour or rt.figure.styles.cloud.bone
+        for stick in children(stage, figure, "Sticks"):
+            color = UsdGeom.PrimvarsAPI(stick).GetPrimvar("displayColor")
+            assert color.GetInterpolation() == UsdGeom.Tokens.constant
+            assert np.allclose(np.array(color.Get()), [want], atol=1e-6)
 
 
 def test_sticks_run_from_joint_to_distal_end(example: Example) -> None:
     """Each stick starts at its segment's joint and ends where a child joint (or the end joint)
-    sits, in the bind pose: read from the Skeleton's bindTransforms, not from the runtime."""
+    sits, in the bind pose: its points through the Skeleton's bindTransforms, not the runtime."""
     stage = Usd.Stage.Open(str(example.skinned))
     for name in example.figures:
-        skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/{example.scene.name}/{name}/Skeleton"))
+        figure = f"/{example.scene.name}/{name}"
+        skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{figure}/Skeleton"))
         joints = [str(j) for j in skel.GetJointsAttr().Get()]
         bind = np.array(skel.GetBindTransformsAttr().Get())  # row-vector matrices: translation in row 3
         where = bind[:, 3, :3]
-        sticks = UsdGeom.BasisCurves(stage.GetPrimAtPath(prim_path(example, name, "Sticks")))
-        ends = vec3(sticks.GetPointsAttr().Get()).reshape(-1, 2, 3)
-        owner = np.array(UsdSkel.BindingAPI(sticks.GetPrim()).GetJointIndicesPrimvar().Get()).reshape(-1, 2)
-        assert np.all(owner[:, 0] == owner[:, 1])
-        for (a, b), j in zip(ends, owner[:, 0], strict=True):
+        index = joint_index(stage, figure)
+        for stick in children(stage, figure, "Sticks"):
+            j = index[stick.GetName()]
+            a, b = vec3(UsdGeom.BasisCurves(stick).GetPointsAttr().Get()) @ bind[j, :3, :3] + where[j]
             assert np.allclose(a, where[j], atol=1e-6), joints[j]
-            children = [k for k, p in enumerate(joints) if p.rsplit("/", 1)[0] == joints[j]]
-            assert any(np.allclose(b, where[k], atol=1e-6) for k in children), f"{joints[j]}: end is off"
+            kids = [k for k, p in enumerate(joints) if p.rsplit("/", 1)[0] == joints[j]]
+            assert any(np.allclose(b, where[k], atol=1e-6) for k in kids), f"{joints[j]}: end is off"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -242,50 +316,47 @@ def test_usd_validation_reports_no_errors(example: Example, which: str) -> None:
 
 
 def test_validation_is_not_vacuous_for_the_binding(example: Example, tmp_path: Path) -> None:
-    """A control: skel primvars left on a prim without SkelBindingAPI (a half-removed binding)
-    are reported, so the clean reports above mean something."""
+    """A control: a material binding left on the cloud without its MaterialBindingAPI (a
+    half-removed binding) is reported, so the clean reports above mean something."""
     layer = Sdf.Layer.CreateNew(str(tmp_path / "damaged.usda"))
     layer.TransferContent(Sdf.Layer.FindOrOpen(str(example.skinned)))
     figure = example.scene.figures[0].name
     layer.GetPrimAtPath(prim_path(example, figure, "Cloud")).ClearInfo("apiSchemas")
     assert layer.Save()
     errors, _ = _validation_report(tmp_path / "damaged.usda")
-    assert any("SkelBindingAPI" in e for e in errors), errors
+    assert any("MaterialBindingAPI" in e for e in errors), errors
 
 
 @pytest.mark.parametrize("which", ["baked", "baked_crate"])
-def test_bake_writes_runtime_points_every_frame_and_no_binding(example: Example, which: str) -> None:
+def test_bake_writes_runtime_points_every_frame_and_no_transforms(example: Example, which: str) -> None:
     stage = Usd.Stage.Open(str(getattr(example, which)))
     frames = example.frames.tolist()
     for name, rt in example.figures.items():
-        root = stage.GetPrimAtPath(f"/{example.scene.name}/{name}")
+        figure = f"/{example.scene.name}/{name}"
+        root = stage.GetPrimAtPath(figure)
         assert root.GetTypeName() == "SkelRoot", "the skeleton and its animation stay"
         assert UsdSkel.Skeleton(root.GetChild("Skeleton"))
         for prim_name in PRIMS:
-            prim = root.GetChild(prim_name)
-            assert not prim.HasAPI(UsdSkel.BindingAPI)
-            assert prim.GetAppliedSchemas() == []
-            props = [p.GetName() for p in prim.GetAuthoredProperties()]
-            assert not [p for p in props if p.startswith(("skel:", "primvars:skel:"))], props
-            geom = UsdGeom.PointBased(prim)
-            assert geom.GetPointsAttr().GetTimeSamples() == frames
-            assert geom.GetExtentAttr().GetTimeSamples() == frames
+            assert np.array_equal(owners(stage, figure, prim_name), rt.local[prim_name][1])
+            for part in children(stage, figure, prim_name):
+                assert part.GetAppliedSchemas() == []
+                props = [p.GetName() for p in part.GetAuthoredProperties()]
+                assert not [p for p in props if p.startswith(("skel:", "primvars:skel:", "xformOp"))], props
+                geom = UsdGeom.PointBased(part)
+                assert geom.GetPointsAttr().GetTimeSamples() == frames
+                assert geom.GetExtentAttr().GetTimeSamples() == frames
+                for frame in frames:
+                    points = vec3(geom.GetPointsAttr().Get(frame))
+                    box = np.array(geom.GetExtentAttr().Get(frame))
+                    assert np.all(box[0] <= points.min(axis=0)) and np.all(box[1] >= points.max(axis=0))
             for i, frame in enumerate(frames):
-                points = vec3(geom.GetPointsAttr().Get(frame))
-                assert np.abs(points - rt.points(prim_name, i)).max() < TOL, f"{name}/{prim_name} {frame}"
-                box = np.array(geom.GetExtentAttr().Get(frame))
-                assert np.all(box[0] <= points.min(axis=0)) and np.all(box[1] >= points.max(axis=0))
-        normals = UsdGeom.PointBased(root.GetChild("Cloud")).GetNormalsAttr()
-        assert normals.GetTimeSamples() == frames
+                got = evaluated(stage, figure, prim_name, frame)
+                assert np.abs(got - rt.points(prim_name, i)).max() < TOL, f"{name}/{prim_name} {frame}"
+        for part in children(stage, figure, "Cloud"):
+            assert UsdGeom.PointBased(part).GetNormalsAttr().GetTimeSamples() == frames
         for i, frame in enumerate(frames):
             want = pose_vectors(rt.normals, rt.local["Cloud"][1], rt.posed.transforms[i])
-            assert np.abs(vec3(normals.Get(frame)) - want).max() < TOL
-        # No UsdSkel consumer skins these prims any more: nothing is bound.
-        cache = UsdSkel.Cache()
-        cache.Populate(UsdSkel.Root(root), Usd.PrimDefaultPredicate)
-        targets = [q for b in cache.ComputeSkelBindings(UsdSkel.Root(root), Usd.PrimDefaultPredicate)
-                   for q in b.GetSkinningTargets()]
-        assert targets == []
+            assert np.abs(evaluated(stage, figure, "Cloud", frame, "normals") - want).max() < TOL
 
 
 def test_bake_over_the_memory_budget_is_rejected_before_writing(tmp_path: Path,
@@ -315,8 +386,7 @@ def _damaged(tmp_path: Path, good: Path, edit: Callable[[Sdf.Layer], None]) -> P
 
 
 @pytest.mark.parametrize("prim,attr", [("Cloud", "points"), ("Cloud", "normals"), ("Cloud", "primvars:displayColor"),
-                                       ("Cloud", "primvars:skel:jointIndices"), ("Sticks", "points"),
-                                       ("Sticks", "primvars:skel:jointWeights"), ("Sticks", "curveVertexCounts")])
+                                       ("Cloud", "widths"), ("Sticks", "points"), ("Sticks", "curveVertexCounts")])
 def test_selfcheck_catches_a_wrong_sized_geometry_array(tmp_path: Path, prim: str, attr: str) -> None:
     from marionette_lang.usd.selfcheck import SelfCheckError, check_layer
     from marionette_lang.usd.writer import scene_arrays, write_scene
@@ -326,7 +396,9 @@ def test_selfcheck_catches_a_wrong_sized_geometry_array(tmp_path: Path, prim: st
     write_scene(scene, good)
     arrays = scene_arrays(scene)
     check_layer(good, scene, arrays)
-    path = Sdf.Path(f"/{scene.name}/{scene.figures[0].name}/{prim}.{attr}")
+    stage = Usd.Stage.Open(str(good))
+    child = stage.GetPrimAtPath(f"/{scene.name}/{scene.figures[0].name}/{prim}").GetChildren()[0]
+    path = child.GetPath().AppendProperty(attr)
 
     def shorten(layer: Sdf.Layer) -> None:
         spec = layer.GetAttributeAtPath(path)
@@ -336,17 +408,19 @@ def test_selfcheck_catches_a_wrong_sized_geometry_array(tmp_path: Path, prim: st
         check_layer(_damaged(tmp_path, good, shorten), scene, arrays)
 
 
-def test_selfcheck_catches_baked_sample_errors_and_a_leftover_binding(tmp_path: Path) -> None:
+def test_selfcheck_catches_transform_and_baked_sample_errors(tmp_path: Path) -> None:
     from marionette_lang.usd.selfcheck import SelfCheckError, check_layer
     from marionette_lang.usd.writer import scene_arrays, write_scene
 
     scene = compile_scene(EXAMPLES[0])
-    good, skinned = tmp_path / "good.usdc", tmp_path / "skinned.usdc"
+    good, moved = tmp_path / "good.usdc", tmp_path / "moved.usdc"
     write_scene(scene, good, bake=True)
-    write_scene(scene, skinned)
+    write_scene(scene, moved)
     arrays = scene_arrays(scene)
     check_layer(good, scene, arrays, bake=True)
-    cloud = f"/{scene.name}/{scene.figures[0].name}/Cloud"
+    check_layer(moved, scene, arrays)
+    stage = Usd.Stage.Open(str(good))
+    cloud = str(stage.GetPrimAtPath(f"/{scene.name}/{scene.figures[0].name}/Cloud").GetChildren()[0].GetPath())
     frame = float(scene.start + scene.frame_count // 2)
 
     def short_sample(layer: Sdf.Layer) -> None:
@@ -361,9 +435,22 @@ def test_selfcheck_catches_baked_sample_errors_and_a_leftover_binding(tmp_path: 
 
     with pytest.raises(SelfCheckError, match="time samples"):
         check_layer(_damaged(tmp_path, good, missing_sample), scene, arrays, bake=True)
-    with pytest.raises(SelfCheckError, match="still bound"):
-        check_layer(skinned, scene, arrays, bake=True)
-    with pytest.raises(SelfCheckError, match="not bound"):
+
+    def missing_orient(layer: Sdf.Layer) -> None:
+        layer.EraseTimeSample(Sdf.Path(f"{cloud}.xformOp:orient"), float(scene.end))
+
+    with pytest.raises(SelfCheckError, match=r"xformOp:orient: .* time samples"):
+        check_layer(_damaged(tmp_path, moved, missing_orient), scene, arrays)
+
+    def dropped_child(layer: Sdf.Layer) -> None:
+        parent = layer.GetPrimAtPath(Sdf.Path(cloud).GetParentPath())
+        del parent.nameChildren[Sdf.Path(cloud).name]
+
+    with pytest.raises(SelfCheckError, match="points in its children"):
+        check_layer(_damaged(tmp_path, moved, dropped_child), scene, arrays)
+    with pytest.raises(SelfCheckError, match="still moved by"):
+        check_layer(moved, scene, arrays, bake=True)
+    with pytest.raises(SelfCheckError, match="time samples"):
         check_layer(good, scene, arrays)
 
 
@@ -392,9 +479,10 @@ def _styled(tmp_path: Path, name: str, points: int = 6000, seed: int = 7) -> Pat
     return out
 
 
-def _cloud_points(path: Path, figure: str) -> np.ndarray:
+def _cloud(path: Path, figure: str, attr: str = "points") -> np.ndarray:
+    """An attribute of the figure's cloud children, one after the other (points in their joints' frames)."""
     stage = Usd.Stage.Open(str(path))
-    return vec3(UsdGeom.Points(stage.GetPrimAtPath(f"/s/{figure}/Cloud")).GetPointsAttr().Get())
+    return np.concatenate([vec3(c.GetAttribute(attr).Get()) for c in children(stage, f"/s/{figure}", "Cloud")])
 
 
 def test_cloud_is_deterministic_for_a_seed_and_differs_for_another(tmp_path: Path) -> None:
@@ -408,7 +496,7 @@ def test_cloud_is_deterministic_for_a_seed_and_differs_for_another(tmp_path: Pat
         assert run.returncode == 0, run.stderr
     assert outs[0].read_bytes() == outs[1].read_bytes()
     other = _styled(tmp_path, "seed8", points=3000, seed=8)
-    a, b = _cloud_points(outs[0], "a"), _cloud_points(other, "a")
+    a, b = _cloud(outs[0], "a"), _cloud(other, "a")
     assert a.shape == b.shape
     assert np.mean(np.all(np.isclose(a, b), axis=1)) < 0.01, "another seed gives another cloud"
 
@@ -424,20 +512,12 @@ def _ellipsoid_volumes(figure: Figure) -> np.ndarray:
 
 
 def _segment_frames(path: Path, figure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """The cloud's points and normals taken back into their joints' frames via the file's
-    bindTransforms, each point's joint, and the joint paths."""
+    """The cloud's points and normals in their joints' frames (as its children are authored), each
+    point's joint (its child's segment's), and the joint paths."""
     stage = Usd.Stage.Open(str(path))
     skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/s/{figure}/Skeleton"))
     joints = [str(j) for j in skel.GetJointsAttr().Get()]
-    bind = np.array(skel.GetBindTransformsAttr().Get()).transpose(0, 2, 1)  # column-vector form
-    cloud = UsdGeom.Points(stage.GetPrimAtPath(f"/s/{figure}/Cloud"))
-    owner = np.array(UsdSkel.BindingAPI(cloud.GetPrim()).GetJointIndicesPrimvar().Get())
-    inv = np.linalg.inv(bind)[owner]
-    p = vec3(cloud.GetPointsAttr().Get())
-    n = vec3(cloud.GetNormalsAttr().Get())
-    local = np.einsum("nij,nj->ni", inv[:, :3, :3], p) + inv[:, :3, 3]
-    normals = np.einsum("nij,nj->ni", inv[:, :3, :3], n)
-    return local, normals, owner, joints
+    return _cloud(path, figure), _cloud(path, figure, "normals"), owners(stage, f"/s/{figure}", "Cloud"), joints
 
 
 @pytest.fixture(scope="module")
@@ -486,8 +566,7 @@ def test_colours_grade_from_bone_near_the_axis_to_flesh(styled: tuple[Path, Scen
     half = np.array([s.length / 2 + 0.5 * s.radius for s in owned])
     # The ellipsoid's radius at each point's height along the axis.
     reach = radius * np.sqrt(np.clip(1 - ((local[:, 2] - centre) / half) ** 2, 0, 1))
-    stage = Usd.Stage.Open(str(path))
-    colors = vec3(UsdGeom.PrimvarsAPI(stage.GetPrimAtPath("/s/a/Cloud")).GetPrimvar("displayColor").Get())
+    colors = _cloud(path, "a", "primvars:displayColor")
     mix = np.hypot(local[:, 0], local[:, 1]) / reach  # 0 on the axis, 1 on the ellipsoid
     assert np.all((mix >= 0) & (mix <= 1 + 1e-5))
     want = (1 - mix)[:, None] * bone + mix[:, None] * flesh
@@ -521,12 +600,9 @@ def test_handless_footless_drop_the_hand_and_foot_sticks(styled: tuple[Path, Sce
     stage = Usd.Stage.Open(str(path))
     drawn: dict[str, set[str]] = {}
     for figure in scene.figures:
-        sticks = UsdGeom.BasisCurves(stage.GetPrimAtPath(f"/s/{figure.name}/Sticks"))
-        skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/s/{figure.name}/Skeleton"))
-        joints = [str(j).rsplit("/", 1)[-1] for j in skel.GetJointsAttr().Get()]
-        owner = UsdSkel.BindingAPI(sticks.GetPrim()).GetJointIndicesPrimvar().Get()
-        drawn[figure.name] = {joints[j] for j in owner}
-        assert len(sticks.GetCurveVertexCountsAttr().Get()) == len(drawn[figure.name])
+        sticks = children(stage, f"/s/{figure.name}", "Sticks")
+        drawn[figure.name] = {c.GetName() for c in sticks}
+        assert len(sticks) == len(drawn[figure.name])
     body = scene.figures[0].body
     hands = {s.name for s in body.segments if s.name.endswith("hand")}
     feet = {s.name for s in body.segments if s.name.endswith("foot")}
@@ -559,8 +635,8 @@ scene e {
 
 @pytest.mark.parametrize("bake", [False, True])
 def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
-    """No volume (so no cloud, whatever `points` says) and no length (so no sticks): empty,
-    valid prims with UsdGeom's empty extent."""
+    """No volume (so no cloud, whatever `points` says) and no length (so no sticks): `Cloud` and
+    `Sticks` with no children, and a valid file."""
     src = tmp_path / "e.mar"
     src.write_text(EMPTY, encoding="utf-8")
     out = tmp_path / "e.usda"
@@ -569,9 +645,8 @@ def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
     assert not errors and not warnings, errors + warnings
     stage = Usd.Stage.Open(str(out))
     for name, clouds, sticks in (("f", 0, 0), ("g", 0, 0), ("h", 0, 1)):
-        cloud = UsdGeom.Points(stage.GetPrimAtPath(f"/e/{name}/Cloud"))
-        curves = UsdGeom.BasisCurves(stage.GetPrimAtPath(f"/e/{name}/Sticks"))
-        assert len(cloud.GetPointsAttr().Get(1.0)) == clouds
-        assert len(curves.GetCurveVertexCountsAttr().Get()) == sticks
-        want = UsdGeom.PointBased.ComputeExtent(cloud.GetPointsAttr().Get())
-        assert np.array_equal(np.array(cloud.GetExtentAttr().Get(1.0)), np.array(want))
+        assert len(children(stage, f"/e/{name}", "Cloud")) == clouds
+        parts = children(stage, f"/e/{name}", "Sticks")
+        assert len(parts) == sticks
+        for part in parts:
+            assert len(UsdGeom.BasisCurves(part).GetPointsAttr().Get(1.0)) == 2

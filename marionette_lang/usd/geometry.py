@@ -4,7 +4,7 @@
 with something to draw, named after the segment: under `Cloud` a `UsdGeom.Points` (the segment's
 share of the cloud), under `Sticks` a `UsdGeom.BasisCurves` (one linear curve of two vertices).
 A child's points are in its joint's frame, and its `xformOp:translate` (float3) and
-`xformOp:orient` (quatf) carry that joint's skeleton-space transform at every frame, so any
+`xformOp:orient` (quatd) carry that joint's skeleton-space transform at every frame, so any
 consumer poses `skel[j] @ p` from transforms alone: rigid skinning written out, which is what
 `runtime.skinning.pose_points` computes, and what pxr, Blender and TinyUSDZ all evaluate (Blender
 skins only meshes; docs/usd.md "Cloud and Sticks" has the measurements behind the choice).
@@ -32,6 +32,7 @@ from marionette_lang.usd.specs import attr
 CLOUD_WIDTH = 0.006  # metres: the diameter of every cloud point
 STICK_WIDTH = 0.01  # metres: the width of every stick
 XFORM_OPS = ("xformOp:translate", "xformOp:orient")
+ORIENT_DIGITS = 9  # decimals of the orientations' quaternions
 
 T = Sdf.ValueTypeNames
 
@@ -136,23 +137,26 @@ class Motion:
     def __init__(self, world: np.ndarray, times: list[float]):
         self.times = times
         self.world = world  # (F, J, 4, 4) float64
-        quats = continuous(matrix_quaternions(world[..., :3, :3]))  # x y z w, as GfQuatf lies in memory
+        quats = continuous(matrix_quaternions(world[..., :3, :3]))  # x y z w, as GfQuatd lies in memory
         self._translations = _f32(np.swapaxes(world[..., :3, 3], 0, 1))  # (J, F, 3)
-        self._orients = _f32(np.swapaxes(quats, 0, 1))  # (J, F, 4)
-        self._values: dict[int, tuple[list[Gf.Vec3f], list[Gf.Quatf]]] = {}
+        # Double quaternions: pxr turns a quatf orient into a matrix at float precision, which for a
+        # joint turned 0.01 rad from its axis is off by 7e-6 (1e-15 from a quatd). Rounded to
+        # ORIENT_DIGITS decimals (a rotation within 1e-9), so the text holds no 17-digit numbers.
+        self._orients = np.ascontiguousarray(np.swapaxes(np.round(quats, ORIENT_DIGITS), 0, 1)) + 0.0  # (J, F, 4)
+        self._values: dict[int, tuple[list[Gf.Vec3f], list[Gf.Quatd]]] = {}
 
-    def values(self, joint: int) -> tuple[list[Gf.Vec3f], list[Gf.Quatf]]:
+    def values(self, joint: int) -> tuple[list[Gf.Vec3f], list[Gf.Quatd]]:
         """The joint's translations and orientations at every time."""
         if joint not in self._values:
             self._values[joint] = (list(Vt.Vec3fArray.FromNumpy(self._translations[joint])),
-                                   list(Vt.QuatfArray.FromNumpy(self._orients[joint])))
+                                   list(Vt.QuatdArray.FromNumpy(self._orients[joint])))
         return self._values[joint]
 
 
 def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion) -> None:
     """The joint's transform as `xformOp:translate` and `xformOp:orient` samples at every time."""
     translate = attr(prim, XFORM_OPS[0], T.Float3).path
-    orient = attr(prim, XFORM_OPS[1], T.Quatf).path
+    orient = attr(prim, XFORM_OPS[1], T.Quatd).path
     attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
     set_sample = layer.SetTimeSample
     translations, orients = move.values(joint)
