@@ -35,11 +35,12 @@ BAKE_BYTES_PER_POINT_FRAME = 144
 CLOUD_BYTES_PER_POINT = 260
 # The written file, per unit, as upper bounds over the examples (.usdc; .usda is text, about four
 # times as large): a joint and time sample holds a quatf rotation, a float3 translation and a
-# half3 scale (34 bytes) with the crate's index; a joint, once, its rest and bind matrices (two
+# half3 scale (34 bytes) with the crate's index, and for the segment's cloud and stick prims (issue
+# 15) a float3 translate and a quatd orient each (88 bytes); a joint, once, its rest and bind matrices (two
 # matrix4d) and its stick's points (100,000 flat segments wrote 375 bytes a joint); a cloud point
 # its position, width, joint indices and weights; each path character is written twice (the
 # skeleton's and the animation's joints).
-FILE_BYTES = {"joint_frame": 40, "joint": 400, "point": 48, "bake_point_frame": 24, "path_char": 2,
+FILE_BYTES = {"joint_frame": 128, "joint": 400, "point": 48, "bake_point_frame": 24, "path_char": 2,
               "fixed": 64 * 1024}
 TEXT_FACTOR = 4
 
