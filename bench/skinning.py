@@ -7,9 +7,12 @@ the animation and end with every frame's posed points:
 - ours: `runtime.evaluate.pose_figure` over all frames (inbetweening and forward kinematics,
   vectorised over frames), then `runtime.skinning.pose_points` frame after frame, as the
   preview and the renderer pose the cloud;
-- pxr: for each frame, the Skeleton's `UsdSkel.SkeletonQuery.ComputeSkinningTransforms` and the
-  Cloud's `UsdSkel.SkinningQuery.ComputeSkinnedPoints` on a fresh copy of its bind-pose points
-  (it skins in place; `Vt.Vec3fArray(rest)` is the cheapest copy pxr offers from Python).
+- pxr: for each frame, the Skeleton's `UsdSkel.SkeletonQuery.ComputeSkinningTransforms` and
+  `UsdSkel.SkinningQuery.ComputeSkinnedPoints` on a fresh copy of the cloud's bind-pose points
+  (it skins in place; `Vt.Vec3fArray(rest)` is the cheapest copy pxr offers from Python). Since
+  issue 15 the compiled file moves each segment's points by its own transform and binds nothing
+  to the skeleton, so the bench adds the rigidly skinned cloud the file used to hold (the same
+  points at the bind pose, one joint and weight 1 each) to the compiled stage in memory.
 
 Checked: the two agree within 1e-5 m at every frame. Target (issue 3): ours within 2x of pxr's.
 """
@@ -22,7 +25,7 @@ import re
 from pathlib import Path
 
 import numpy as np
-from pxr import Usd, UsdGeom, UsdSkel, Vt
+from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
 
 from bench.cloud import THESIS
 from bench.timing import Row, Timing, fmt_s, measure, samples_text, work_dir
@@ -44,6 +47,19 @@ def source() -> str:
     text, n = re.subn(r"style cloud \{ points \d+", f"style cloud {{ points {POINTS}", text)
     assert n == 1, "examples/wave.mar no longer says `style cloud { points N ... }`"
     return text
+
+
+def _skinned_cloud(stage: Usd.Stage, figure: str, bind_points: np.ndarray, owner: np.ndarray) -> None:
+    """`<figure>/SkinnedCloud`, in the session layer: the points at the bind pose, rigidly skinned
+    (one joint, weight 1, identity geomBindTransform), as compiles before issue 15 wrote the cloud."""
+    stage.SetEditTarget(stage.GetSessionLayer())
+    points = UsdGeom.Points.Define(stage, f"{figure}/SkinnedCloud")
+    points.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(bind_points, dtype=np.float32)))
+    binding = UsdSkel.BindingAPI.Apply(points.GetPrim())
+    binding.CreateSkeletonRel().SetTargets([f"{figure}/Skeleton"])
+    binding.CreateJointIndicesPrimvar(False, 1).Set(Vt.IntArray.FromNumpy(owner.astype(np.int32)))
+    binding.CreateJointWeightsPrimvar(False, 1).Set(Vt.FloatArray.FromNumpy(np.ones(len(owner), np.float32)))
+    binding.CreateGeomBindTransformAttr().Set(Gf.Matrix4d(1.0))
 
 
 def run() -> Row:
@@ -74,14 +90,16 @@ def run() -> Row:
             if keep is not None:
                 keep.append(points)
 
-    # pxr: the skinning query of the same prim in the compiled file.
+    # pxr: the skinning query of the same cloud, bound to the compiled file's skeleton.
     stage = Usd.Stage.Open(str(out))
+    bind_points = pose_points(local, owner, pose_figure(figure, frames[:1]).bind)
+    _skinned_cloud(stage, f"/{scene.name}/{figure.name}", bind_points, owner)
     cache = UsdSkel.Cache()
     root = UsdSkel.Root(stage.GetPrimAtPath(f"/{scene.name}/{figure.name}"))
     cache.Populate(root, Usd.PrimDefaultPredicate)
     binding = cache.ComputeSkelBindings(root, Usd.PrimDefaultPredicate)[0]
     skel_query = cache.GetSkelQuery(binding.GetSkeleton())
-    query = next(q for q in binding.GetSkinningTargets() if q.GetPrim().GetName() == "Cloud")
+    query = next(q for q in binding.GetSkinningTargets() if q.GetPrim().GetName() == "SkinnedCloud")
     rest = UsdGeom.Points(query.GetPrim()).GetPointsAttr().Get()
     times = frames.tolist()
 

@@ -150,9 +150,8 @@ IMPORT_MS = 2000.0  # Blender imports walk.mar's default compile in at most this
 
 
 def _geometry(stage: Usd.Stage) -> list[Usd.Prim]:
-    """Every figure's cloud and stick prims: the children of its `Cloud` and `Sticks`."""
-    return [part for fig in _figures(stage) for scope in ("Cloud", "Sticks")
-            for part in fig.GetChild(scope).GetChildren()]
+    """Every figure's cloud and stick prims: the children of its `Cloud`, and its `Sticks`."""
+    return [p for fig in _figures(stage) for p in [*fig.GetChild("Cloud").GetChildren(), fig.GetChild("Sticks")]]
 
 
 @pytest.mark.parametrize("name", SOURCES)
@@ -188,8 +187,12 @@ def test_cloud_and_sticks_show_their_display_colour(files: dict[str, File], name
     file = files[name]
     for prim in _geometry(file.stage):
         entry = file.obj(str(prim.GetPath()))
-        want = np.array(UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor").Get(), dtype=np.float64)
+        primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
+        want = np.array(primvar.Get(), dtype=np.float64)
         got = np.array(entry["colours"], dtype=np.float64).reshape(-1, 3)
+        if primvar.GetInterpolation() == UsdGeom.Tokens.constant:  # the sticks' one colour, on each curve in Blender
+            assert len(got) == len(UsdGeom.BasisCurves(prim).GetCurveVertexCountsAttr().Get())
+            want = np.repeat(want, len(got), axis=0)
         assert got.shape == want.shape and np.allclose(got, want, atol=1e-6), f"{prim.GetPath()}: colours differ"
         (material,) = entry["materials"]
         assert material["name"] == "DisplayColor"

@@ -10,12 +10,14 @@ What TinyUSDZ 0.9.4's Python binding gives, and so what is compared (docs/usd.md
   Tydra's skeleton (its parent indices, bind and rest transforms);
 - the animation: Tydra's skeletal channels (translation, rotation, scale samplers per joint) and
   the SkelAnimation's raw time samples;
-- the cloud's and the sticks' prims: Tydra turns each one's time-sampled xform ops into a node
-  animation (translation and rotation samplers) under a node whose global matrix places the
-  figure. The binding exposes no attribute of a Points or BasisCurves prim (`property_names`
-  fails, `get_attribute` gives None) and Tydra converts only meshes, so the points are read from
+- the cloud's prims: Tydra turns each one's time-sampled xform ops into a node animation
+  (translation and rotation samplers) under a node whose global matrix places the figure. The
+  binding exposes no attribute of a Points or BasisCurves prim (`property_names` fails,
+  `get_attribute` gives None) and Tydra converts only meshes, so the points are read from
   TinyUSDZ's own serialisation of the parsed prim (`Prim.to_string`), then posed by TinyUSDZ's
-  transforms at every frame and compared with pxr's posed points.
+  transforms at every frame and compared with pxr's posed points;
+- the sticks: their points' time samples, from the same serialisation, placed by the node of
+  `Sticks` (it has no animation of its own), at every frame.
 """
 
 from __future__ import annotations
@@ -162,7 +164,7 @@ def test_animation_samples_match(file: File) -> None:
 
 
 # ------------------------------------------------------------------------------------------------
-# Points: each cloud and stick prim, posed by TinyUSDZ's transforms
+# Points: each cloud prim posed by TinyUSDZ's transforms, and the sticks' samples
 # ------------------------------------------------------------------------------------------------
 
 _POINTS = re.compile(r"point3f\[\] points = (\[[^\]]*\])")
@@ -176,12 +178,46 @@ def _parsed_points(prim: tinyusdz.Prim) -> np.ndarray:
     return np.array(ast.literal_eval(found.group(1)), dtype=np.float64).reshape(-1, 3)
 
 
-def test_cloud_and_stick_points_match(file: File) -> None:
+def _parsed_samples(prim: tinyusdz.Prim) -> dict[float, np.ndarray]:
+    """The prim's `points` time samples as TinyUSDZ parsed them, from its serialisation."""
+    text = prim.to_string()
+    start = text.index("point3f[] points.timeSamples = {")
+    body = text[text.index("{", start) + 1:text.index("\n    }", start)]
+    out = {}
+    for line in body.strip().splitlines():
+        time, values = line.strip().rstrip(",").split(":", 1)
+        out[float(time)] = np.array(ast.literal_eval(values.strip()), dtype=np.float64).reshape(-1, 3)
+    return out
+
+
+def test_stick_points_match(file: File) -> None:
+    nodes = file.nodes()
+    frames = np.arange(file.pxr.GetStartTimeCode(), file.pxr.GetEndTimeCode() + 1)
+    checked = 0
+    for fig in file.figures():
+        sticks = UsdGeom.BasisCurves(fig.GetChild("Sticks"))
+        if not sticks.GetPointsAttr().GetTimeSamples():
+            continue  # no sticks
+        place = np.array(nodes[str(fig.GetChild("Sticks").GetPath())].global_matrix, dtype=np.float64)
+        samples = _parsed_samples(file.tiny.get_prim_at_path(str(fig.GetChild("Sticks").GetPath())))
+        assert sorted(samples) == frames.tolist()
+        for frame in frames:
+            time = Usd.TimeCode(frame)
+            m = np.array(sticks.ComputeLocalToWorldTransform(time))
+            want = np.array(sticks.GetPointsAttr().Get(time), dtype=np.float64) @ m[:3, :3] + m[3, :3]
+            got = samples[frame] @ place[:3, :3] + place[3, :3]
+            err = float(np.abs(got - want).max())
+            assert err < TOL, f"{fig.GetPath()}/Sticks frame {frame}: TinyUSDZ puts an end {err:.2e} m from pxr"
+            checked += len(want)
+    assert checked > 0, "no stick points"
+
+
+def test_cloud_points_match(file: File) -> None:
     anims, nodes = file.animations(), file.nodes()
     frames = np.arange(file.pxr.GetStartTimeCode(), file.pxr.GetEndTimeCode() + 1)
     checked = worst = 0.0
     for fig in file.figures():
-        for scope in ("Cloud", "Sticks"):
+        for scope in ("Cloud",):
             parent = np.array(nodes[f"{fig.GetPath()}/{scope}"].global_matrix, dtype=np.float64)  # row vectors
             for prim in fig.GetChild(scope).GetChildren():
                 path = str(prim.GetPath())
@@ -203,5 +239,5 @@ def test_cloud_and_stick_points_match(file: File) -> None:
                     assert err < TOL, f"{path} frame {frame}: TinyUSDZ puts a point {err:.2e} m from pxr"
                     worst = max(worst, err)
                 checked += len(local) * len(frames)
-    assert checked > 0, "no cloud or stick points"
+    assert checked > 0, "no cloud points"
     print(f"{int(checked)} posed points, max error {worst:.2e} m")

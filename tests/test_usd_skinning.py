@@ -1,13 +1,13 @@
 """The `Cloud` and `Sticks` prims: pxr's evaluation of them against our runtime, and `--bake`.
 
 Every example is compiled through the command line (default, and with `--bake`) and read back
-with pxr. Both prims are Xforms holding one child per segment (Points under `Cloud`, a one-curve
-BasisCurves under `Sticks`), each moved by its joint's transform (issue 15: Blender and TinyUSDZ
-evaluate transforms, not the skinning of points). The acceptance line of issue 3 stays: pxr's
-evaluation of the points (each child's points through its transform) equals the runtime's posed
-points (`runtime.skinning.pose_points` with `runtime.evaluate`'s transforms) within 1e-5 m at
-every frame. The cloud's properties (determinism, volume shares, colours, normals) are checked
-on the file, against numbers this file works out from the body itself.
+with pxr. `Cloud` is an Xform holding one Points per segment, each moved by its joint's
+transform (issue 15: Blender and TinyUSDZ evaluate transforms, not the skinning of points);
+`Sticks` is one BasisCurves whose ends are sampled at every frame. The acceptance line of issue
+3 stays: pxr's evaluation of the points (each prim's points at the frame through its transform)
+equals the runtime's posed points (`runtime.skinning.pose_points` with `runtime.evaluate`'s
+transforms) within 1e-5 m at every frame. The cloud's properties (determinism, volume shares,
+colours, normals) are checked on the file, against numbers this file works out from the body.
 """
 
 from __future__ import annotations
@@ -102,10 +102,31 @@ def vec3(value: object) -> np.ndarray:
 
 
 def children(stage: Usd.Stage, figure: str, prim: str) -> list[Usd.Prim]:
-    """The segment prims of a figure's `Cloud` or `Sticks` (`figure` is the SkelRoot's path)."""
+    """The prims holding a figure's cloud (`Cloud`'s children, one a segment) or sticks (`Sticks`
+    itself, one BasisCurves); `figure` is the SkelRoot's path."""
     scope = stage.GetPrimAtPath(f"{figure}/{prim}")
+    if prim == "Sticks":
+        assert scope.GetTypeName() == "BasisCurves", f"{figure}/Sticks is a BasisCurves"
+        return [scope]
     assert scope and scope.GetTypeName() == "Xform", f"{figure}/{prim} is an Xform"
     return list(scope.GetChildren())
+
+
+def stick_joints(stage: Usd.Stage, figure: str) -> list[int]:
+    """The joint each stick starts at, from the Skeleton's bindTransforms and the sticks' bind-pose
+    points (their default): the joint at its start, whose child joint (or end joint) is at its end."""
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{figure}/Skeleton"))
+    joints = [str(j) for j in skel.GetJointsAttr().Get()]
+    where = np.array(skel.GetBindTransformsAttr().Get())[:, 3, :3]  # row-vector matrices
+    ends = vec3(UsdGeom.BasisCurves(stage.GetPrimAtPath(f"{figure}/Sticks")).GetPointsAttr().Get()).reshape(-1, 2, 3)
+    out = []
+    for a, b in ends:
+        found = [j for j in range(len(joints)) if np.allclose(a, where[j], atol=1e-6)
+                 and any(np.allclose(b, where[k], atol=1e-6) for k, p in enumerate(joints)
+                         if p.rsplit("/", 1)[0] == joints[j])]
+        assert found, f"{figure}: a stick from {a} to {b} runs between no joint and its child"
+        out.append(found[0])
+    return out
 
 
 def joint_index(stage: Usd.Stage, figure: str) -> dict[str, int]:
@@ -143,7 +164,10 @@ def test_transforms_pose_the_points_as_the_runtime_at_every_frame(example: Examp
     for name, rt in example.figures.items():
         figure = f"/{example.scene.name}/{name}"
         for prim_name in PRIMS:
-            assert np.array_equal(owners(stage, figure, prim_name), rt.local[prim_name][1])
+            if prim_name == "Cloud":
+                assert np.array_equal(owners(stage, figure, prim_name), rt.local[prim_name][1])
+            else:
+                assert np.array_equal(np.repeat(stick_joints(stage, figure), 2), rt.local[prim_name][1])
             assert len(rt.local[prim_name][0]) > 0
             for i, frame in enumerate(example.frames):
                 err = np.abs(evaluated(stage, figure, prim_name, frame) - rt.points(prim_name, i)).max()
@@ -175,10 +199,14 @@ def test_no_prim_is_left_to_usdskel_skinning(example: Example, tmp_path: Path) -
     copy = tmp_path / example.skinned.name
     shutil.copy(example.skinned, copy)
     baked = Usd.Stage.Open(str(copy))
+
+    def samples() -> dict[str, list[float]]:
+        return {str(p.GetPath()): UsdGeom.PointBased(p).GetPointsAttr().GetTimeSamples()
+                for p in baked.Traverse() if p.IsA(UsdGeom.PointBased)}
+
+    before = samples()
     UsdSkel.BakeSkinning(baked.Traverse())
-    for prim in baked.Traverse():
-        if prim.IsA(UsdGeom.PointBased):
-            assert UsdGeom.PointBased(prim).GetPointsAttr().GetTimeSamples() == [], prim.GetPath()
+    assert samples() == before, "UsdSkel skinned a prim"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -194,17 +222,20 @@ def test_prims_and_transforms(example: Example) -> None:
         assert [c.GetName() for c in root.GetChildren()] == ["Skeleton", *PRIMS, "Looks"]
         segments = [s.name for s in rt.figure.body.segments]
         cloud, sticks = children(stage, figure, "Cloud"), children(stage, figure, "Sticks")
-        # One child per segment that draws, named after it, in segment order.
-        for parts in (cloud, sticks):
-            names = [c.GetName() for c in parts]
-            assert names == sorted(names, key=segments.index)
+        # One child per segment with points, named after it, in segment order.
+        names = [c.GetName() for c in cloud]
+        assert names == sorted(names, key=segments.index) and len(set(names)) == len(names)
         count = len(rt.local["Sticks"][0]) // 2
-        assert len(sticks) == count
-        for stick in sticks:
-            curves = UsdGeom.BasisCurves(stick)
-            assert curves.GetTypeAttr().Get() == UsdGeom.Tokens.linear
-            assert list(curves.GetCurveVertexCountsAttr().Get()) == [2]
-            assert curves.GetWidthsInterpolation() == UsdGeom.Tokens.constant and curves.GetWidthsAttr().Get()[0] > 0
+        (curves,) = (UsdGeom.BasisCurves(p) for p in sticks)
+        assert curves.GetTypeAttr().Get() == UsdGeom.Tokens.linear
+        assert list(curves.GetCurveVertexCountsAttr().Get()) == [2] * count
+        assert curves.GetWidthsInterpolation() == UsdGeom.Tokens.constant and curves.GetWidthsAttr().Get()[0] > 0
+        # The sticks' ends are sampled at every frame, each frame's extent with them; no transform.
+        assert curves.GetOrderedXformOps() == [] and curves.GetPrim().GetAppliedSchemas() == ["MaterialBindingAPI"]
+        assert curves.GetPointsAttr().GetTimeSamples() == frames == curves.GetExtentAttr().GetTimeSamples()
+        for frame in frames:
+            computed = UsdGeom.Curves.ComputeExtent(curves.GetPointsAttr().Get(frame), curves.GetWidthsAttr().Get())
+            assert np.allclose(np.array(curves.GetExtentAttr().Get(frame)), np.array(computed), atol=1e-6)
         n = len(rt.local["Cloud"][0])
         assert n == rt.figure.styles.cloud.points
         total = 0
@@ -218,7 +249,7 @@ def test_prims_and_transforms(example: Example) -> None:
             assert points.GetWidthsInterpolation() == UsdGeom.Tokens.vertex and len(points.GetWidthsAttr().Get()) == k
             assert min(points.GetWidthsAttr().Get()) > 0
         assert total == n
-        for part in cloud + sticks:
+        for part in cloud:
             geom = UsdGeom.PointBased(part)
             assert part.GetAppliedSchemas() == []
             assert not [p for p in part.GetPropertyNames() if p.startswith(("skel:", "primvars:skel:"))]
@@ -231,9 +262,8 @@ def test_prims_and_transforms(example: Example) -> None:
             assert all(op.GetTimeSamples() == frames for op in ops)
             assert all(abs(op.Get(frames[0]).GetLength() - 1) < 1e-6 for op in ops[1:])
             # The authored extent bounds the points in the prim's own space, as UsdGeom computes it.
-            kind = UsdGeom.Points if part.IsA(UsdGeom.Points) else UsdGeom.Curves
-            points, widths = geom.GetPointsAttr().Get(), kind(part).GetWidthsAttr().Get()
-            computed = kind.ComputeExtent(points, widths)
+            points, widths = geom.GetPointsAttr().Get(), UsdGeom.Points(part).GetWidthsAttr().Get()
+            computed = UsdGeom.Points.ComputeExtent(points, widths)
             assert computed is not None
             assert np.allclose(np.array(geom.GetExtentAttr().Get()), np.array(computed), atol=1e-6)
             plugin = UsdGeom.Boundable.ComputeExtentFromPlugins(UsdGeom.Boundable(part), Usd.TimeCode.Default())
@@ -266,7 +296,7 @@ def test_material_reads_display_color(example: Example) -> None:
         assert reader.GetIdAttr().Get() == "UsdPrimvarReader_float3" and source.sourceName == "result"
         assert reader.GetInput("varname").Get() == "displayColor"
         for prim in PRIMS:
-            for part in [stage.GetPrimAtPath(f"{figure}/{prim}"), *children(stage, figure, prim)]:
+            for part in {stage.GetPrimAtPath(f"{figure}/{prim}"), *children(stage, figure, prim)}:
                 bound, _ = UsdShade.MaterialBindingAPI(part).ComputeBoundMaterial()
                 assert bound.GetPath() == material.GetPath(), part.GetPath()
         want = rt.figure.styles.stick.colour or rt.figure.styles.cloud.bone
@@ -278,21 +308,12 @@ def test_material_reads_display_color(example: Example) -> None:
 
 def test_sticks_run_from_joint_to_distal_end(example: Example) -> None:
     """Each stick starts at its segment's joint and ends where a child joint (or the end joint)
-    sits, in the bind pose: its points through the Skeleton's bindTransforms, not the runtime."""
+    sits, in the bind pose (the points' default), read from the Skeleton's bindTransforms, not
+    from the runtime; they are the segments with a length, in segment order."""
     stage = Usd.Stage.Open(str(example.skinned))
-    for name in example.figures:
+    for name, rt in example.figures.items():
         figure = f"/{example.scene.name}/{name}"
-        skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{figure}/Skeleton"))
-        joints = [str(j) for j in skel.GetJointsAttr().Get()]
-        bind = np.array(skel.GetBindTransformsAttr().Get())  # row-vector matrices: translation in row 3
-        where = bind[:, 3, :3]
-        index = joint_index(stage, figure)
-        for stick in children(stage, figure, "Sticks"):
-            j = index[stick.GetName()]
-            a, b = vec3(UsdGeom.BasisCurves(stick).GetPointsAttr().Get()) @ bind[j, :3, :3] + where[j]
-            assert np.allclose(a, where[j], atol=1e-6), joints[j]
-            kids = [k for k, p in enumerate(joints) if p.rsplit("/", 1)[0] == joints[j]]
-            assert any(np.allclose(b, where[k], atol=1e-6) for k in kids), f"{joints[j]}: end is off"
+        assert stick_joints(stage, figure) == rt.local["Sticks"][1][::2].tolist()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -336,10 +357,10 @@ def test_bake_writes_runtime_points_every_frame_and_no_transforms(example: Examp
         root = stage.GetPrimAtPath(figure)
         assert root.GetTypeName() == "SkelRoot", "the skeleton and its animation stay"
         assert UsdSkel.Skeleton(root.GetChild("Skeleton"))
+        assert np.array_equal(owners(stage, figure, "Cloud"), rt.local["Cloud"][1])
         for prim_name in PRIMS:
-            assert np.array_equal(owners(stage, figure, prim_name), rt.local[prim_name][1])
             for part in children(stage, figure, prim_name):
-                assert part.GetAppliedSchemas() == []
+                assert part.GetAppliedSchemas() == ([] if prim_name == "Cloud" else ["MaterialBindingAPI"])
                 props = [p.GetName() for p in part.GetAuthoredProperties()]
                 assert not [p for p in props if p.startswith(("skel:", "primvars:skel:", "xformOp"))], props
                 geom = UsdGeom.PointBased(part)
@@ -397,7 +418,7 @@ def test_selfcheck_catches_a_wrong_sized_geometry_array(tmp_path: Path, prim: st
     arrays = scene_arrays(scene)
     check_layer(good, scene, arrays)
     stage = Usd.Stage.Open(str(good))
-    child = stage.GetPrimAtPath(f"/{scene.name}/{scene.figures[0].name}/{prim}").GetChildren()[0]
+    child = children(stage, f"/{scene.name}/{scene.figures[0].name}", prim)[0]
     path = child.GetPath().AppendProperty(attr)
 
     def shorten(layer: Sdf.Layer) -> None:
@@ -600,9 +621,11 @@ def test_handless_footless_drop_the_hand_and_foot_sticks(styled: tuple[Path, Sce
     stage = Usd.Stage.Open(str(path))
     drawn: dict[str, set[str]] = {}
     for figure in scene.figures:
-        sticks = children(stage, f"/s/{figure.name}", "Sticks")
-        drawn[figure.name] = {c.GetName() for c in sticks}
-        assert len(sticks) == len(drawn[figure.name])
+        joints = [str(j).rsplit("/", 1)[-1] for j in
+                  UsdSkel.Skeleton(stage.GetPrimAtPath(f"/s/{figure.name}/Skeleton")).GetJointsAttr().Get()]
+        starts = stick_joints(stage, f"/s/{figure.name}")
+        drawn[figure.name] = {joints[j] for j in starts}
+        assert len(starts) == len(drawn[figure.name])
     body = scene.figures[0].body
     hands = {s.name for s in body.segments if s.name.endswith("hand")}
     feet = {s.name for s in body.segments if s.name.endswith("foot")}
@@ -635,8 +658,8 @@ scene e {
 
 @pytest.mark.parametrize("bake", [False, True])
 def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
-    """No volume (so no cloud, whatever `points` says) and no length (so no sticks): `Cloud` and
-    `Sticks` with no children, and a valid file."""
+    """No volume (so no cloud, whatever `points` says) and no length (so no sticks): a `Cloud`
+    with no children, an empty `Sticks`, and a valid file."""
     src = tmp_path / "e.mar"
     src.write_text(EMPTY, encoding="utf-8")
     out = tmp_path / "e.usda"
@@ -646,7 +669,9 @@ def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
     stage = Usd.Stage.Open(str(out))
     for name, clouds, sticks in (("f", 0, 0), ("g", 0, 0), ("h", 0, 1)):
         assert len(children(stage, f"/e/{name}", "Cloud")) == clouds
-        parts = children(stage, f"/e/{name}", "Sticks")
-        assert len(parts) == sticks
-        for part in parts:
-            assert len(UsdGeom.BasisCurves(part).GetPointsAttr().Get(1.0)) == 2
+        curves = UsdGeom.BasisCurves(stage.GetPrimAtPath(f"/e/{name}/Sticks"))
+        assert len(curves.GetCurveVertexCountsAttr().Get()) == sticks
+        assert len(curves.GetPointsAttr().Get(1.0)) == 2 * sticks
+        if not sticks:  # UsdGeom's empty extent
+            want = UsdGeom.PointBased.ComputeExtent(curves.GetPointsAttr().Get())
+            assert np.array_equal(np.array(curves.GetExtentAttr().Get(1.0)), np.array(want))

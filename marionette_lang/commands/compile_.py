@@ -29,7 +29,8 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", metavar="NAME", help="the scene to compile when the file has several")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
     parser.add_argument("--bake", action="store_true",
-                        help="also write per-frame points for consumers without skinning (drops the skel binding)")
+                        help="also write per-frame points, for consumers that read points and not transforms "
+                             "(drops the per-segment transforms)")
     compile_limits(parser)
     force(parser)
 

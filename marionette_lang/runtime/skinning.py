@@ -1,8 +1,8 @@
 """Rigid skinning: points fixed in a segment's frame follow that segment's transform.
 
-This is UsdSkel's linear blend skinning with one joint and weight 1 per point, which
-is what the `Cloud` and `Sticks` prims declare, so the runtime and every UsdSkel
-consumer pose the same points.
+This is UsdSkel's linear blend skinning with one joint and weight 1 per point, written out:
+each segment's `Cloud` and `Sticks` prim is moved by its joint's transform (usd.geometry),
+so the runtime and every consumer that evaluates transforms pose the same points.
 """
 
 from __future__ import annotations

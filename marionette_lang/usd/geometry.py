@@ -1,16 +1,17 @@
-"""Each figure's `Cloud` and `Sticks`: one prim per segment, moved by its own transform.
+"""Each figure's `Cloud` and `Sticks`, made to play the same in pxr, Blender and TinyUSDZ (issue 15).
 
-`Cloud` and `Sticks` are Xforms under the figure's SkelRoot. Each holds one child per segment
-with something to draw, named after the segment: under `Cloud` a `UsdGeom.Points` (the segment's
-share of the cloud), under `Sticks` a `UsdGeom.BasisCurves` (one linear curve of two vertices).
-A child's points are in its joint's frame, and its `xformOp:translate` (float3) and
-`xformOp:orient` (quatd) carry that joint's skeleton-space transform at every frame, so any
-consumer poses `skel[j] @ p` from transforms alone: rigid skinning written out, which is what
-`runtime.skinning.pose_points` computes, and what pxr, Blender and TinyUSDZ all evaluate (Blender
-skins only meshes; docs/usd.md "Cloud and Sticks" has the measurements behind the choice).
+`Cloud` is an Xform under the figure's SkelRoot holding one `UsdGeom.Points` per segment with
+points, named after the segment: its points in its joint's frame, its `xformOp:translate`
+(float3) and `xformOp:orient` (quatd) that joint's skeleton-space transform at every frame, so
+any consumer poses `skel[j] @ p` from transforms alone: rigid skinning written out, which is
+what `runtime.skinning.pose_points` computes (Blender skins only meshes, so a skinned Points
+stayed frozen there). `Sticks` is one `UsdGeom.BasisCurves`, a linear two-vertex curve per
+stick, whose ends (joints' places) are sampled at every frame: one array a frame, where a prim
+per stick would make a figure of 100,000 segments 100,000 prims. docs/usd.md "Cloud and Sticks"
+has the measurements behind the choice.
 
-`--bake` writes the same children without transforms: the posed points (and the cloud's
-normals, and the extents) in skeleton space at every frame.
+`--bake` writes the cloud's children without transforms: their posed points (and normals, and
+extents) in skeleton space at every frame. The sticks are the same either way.
 """
 
 from __future__ import annotations
@@ -71,8 +72,6 @@ class FigureGeometry:
     def cloud_parts(self) -> list[Part]:
         return [Part(self.joint_names[j], j, a, b) for a, b, j in runs(self.cloud_joint)]
 
-    def stick_parts(self) -> list[Part]:
-        return [Part(self.joint_names[j], j, 2 * i, 2 * i + 2) for i, j in enumerate(self.stick_joint[::2].tolist())]
 
 
 def figure_geometry(figure: Figure, skel: Skeleton) -> FigureGeometry:
@@ -120,6 +119,9 @@ def _vec3(a: np.ndarray) -> Vt.Vec3fArray:
 
 def _extent(points: np.ndarray, width: float) -> Vt.Vec3fArray:
     """The bounds of `points` padded by half the width, as UsdGeom computes a points extent."""
+    if len(points) == 0:  # an empty range, as UsdGeom computes it for no points
+        big = np.finfo(np.float32).max
+        return _vec3(np.array([[big] * 3, [-big] * 3]))
     pad = width / 2
     return _vec3(np.stack([points.min(axis=0) - pad, points.max(axis=0) + pad]))
 
@@ -188,6 +190,38 @@ def _place(layer: Sdf.Layer, prim: Sdf.PrimSpec, part: Part, local: np.ndarray, 
         set_sample(extent, t, _extent(posed, width))
 
 
+def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:
+    """(N, 3) points in their joints' frames through (F, J, 4, 4) transforms: (F, N, 3)."""
+    m = world[:, joints]
+    return np.einsum("fnij,nj->fni", m[..., :3, :3], local) + m[..., :3, 3]
+
+
+def _sticks(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
+            material: Sdf.Path) -> None:
+    """`Sticks`: one BasisCurves of a linear two-vertex curve per stick, its points (each a joint's
+    place, or a segment's distal end) at every time, baked or not: one array a frame, so a figure
+    of 100,000 segments is one prim and not 100,000 (bench row 13c)."""
+    prim = Sdf.PrimSpec(root, "Sticks", Sdf.SpecifierDef, "BasisCurves")
+    bind_material(prim, material)
+    attr(prim, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
+    attr(prim, "curveVertexCounts", T.IntArray, Vt.IntArray.FromNumpy(np.full(geo.stick_count, 2, np.int32)))
+    attr(prim, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
+    attr(prim, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)]),
+         interpolation=UsdGeom.Tokens.constant)
+    rest = _posed(geo.stick_local, geo.stick_joint, bind[None])[0]
+    points = attr(prim, "points", T.Point3fArray, _vec3(rest)).path
+    extent = attr(prim, "extent", T.Float3Array, _extent(rest, STICK_WIDTH)).path
+    set_sample = layer.SetTimeSample
+    if geo.stick_count == 0:  # no stick: no samples, and UsdGeom's empty extent
+        return
+    posed = _f32(_posed(geo.stick_local, geo.stick_joint, move.world))
+    low, high = posed.min(axis=1) - STICK_WIDTH / 2, posed.max(axis=1) + STICK_WIDTH / 2
+    boxes = _f32(np.stack([low, high], axis=1))
+    for t, frame, box in zip(move.times, posed, boxes, strict=True):
+        set_sample(points, t, Vt.Vec3fArray.FromNumpy(frame))
+        set_sample(extent, t, Vt.Vec3fArray.FromNumpy(box))
+
+
 def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
                    bake: bool = False) -> None:
     """`Cloud` and `Sticks` under the SkelRoot spec `root`, and the `Looks/DisplayColor` material
@@ -207,14 +241,5 @@ def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bi
              interpolation=UsdGeom.Tokens.vertex)
         _place(layer, prim, part, geo.cloud_local[span], bind, CLOUD_WIDTH, move, bake, geo.cloud_normals[span])
 
-    sticks = Sdf.PrimSpec(root, "Sticks", Sdf.SpecifierDef, "Xform")
-    bind_material(sticks, material)
-    colour = Vt.Vec3fArray([Gf.Vec3f(*geo.stick_color)])
-    for part in geo.stick_parts():
-        prim = Sdf.PrimSpec(sticks, part.name, Sdf.SpecifierDef, "BasisCurves")
-        attr(prim, "type", T.Token, UsdGeom.Tokens.linear, uniform=True)
-        attr(prim, "curveVertexCounts", T.IntArray, Vt.IntArray([2]))
-        attr(prim, "widths", T.FloatArray, Vt.FloatArray([STICK_WIDTH]), interpolation=UsdGeom.Tokens.constant)
-        attr(prim, "primvars:displayColor", T.Color3fArray, colour, interpolation=UsdGeom.Tokens.constant)
-        _place(layer, prim, part, geo.stick_local[part.start:part.stop], bind, STICK_WIDTH, move, bake)
+    _sticks(layer, root, geo, bind, move, material)
     assert write_material(root) == material

@@ -21,10 +21,10 @@ class SelfCheckError(RuntimeError):
 
 def check_layer(path: Path, scene: Scene, arrays: list[FigureArrays], bake: bool = False) -> None:
     """Every animated attribute has one sample at each frame of the scene, each with one
-    element per joint, and the joint list matches the skeleton. Each figure's `Cloud` and
-    `Sticks` children hold one value per point in every per-point array (and, baked, in every
-    frame's sample), all the cloud's points between them, one child of one two-vertex curve per
-    stick, and their transforms at every frame unless baked.
+    element per joint, and the joint list matches the skeleton. Each figure's `Cloud`
+    children hold one value per point in every per-point array (and, baked, in every frame's
+    sample), all the cloud's points between them, and their transforms at every frame unless
+    baked; `Sticks` holds one two-vertex curve per stick, its points sampled at every frame.
 
     Each attribute's samples are read in one call (its `timeSamples` field) rather than
     one query per frame: the same check of every sample, in about half the time."""
@@ -55,14 +55,23 @@ def check_layer(path: Path, scene: Scene, arrays: list[FigureArrays], bake: bool
                              ("points", "normals"), expected, bake)
         if sum(cloud) != cloud_count:
             raise SelfCheckError(f"{root}/Cloud: {sum(cloud)} points in its children, expected {cloud_count}")
-        sticks = _check_parts(layer, root.AppendChild("Sticks"), "BasisCurves", (), ("points",), expected, bake)
-        if sticks != [2] * stick_count:
-            raise SelfCheckError(f"{root}/Sticks: {len(sticks)} children of {sticks} points, expected "
-                                 f"{stick_count} sticks of 2")
-        for child in layer.GetPrimAtPath(root.AppendChild("Sticks")).nameChildren:
-            counts = layer.GetAttributeAtPath(child.path.AppendProperty("curveVertexCounts"))
-            if counts is None or counts.default is None or list(counts.default) != [2]:
-                raise SelfCheckError(f"{child.path}: curveVertexCounts is not one curve of 2 vertices")
+        _check_sticks(layer, root.AppendChild("Sticks"), stick_count, expected)
+
+
+def _check_sticks(layer: Sdf.Layer, path: Sdf.Path, count: int, expected: list[float]) -> None:
+    """One BasisCurves of `count` two-vertex curves, its points and extent sampled at every time."""
+    prim = layer.GetPrimAtPath(path)
+    if prim is None or prim.typeName != "BasisCurves":
+        raise SelfCheckError(f"{path}: missing, or not a BasisCurves")
+    counts = layer.GetAttributeAtPath(path.AppendProperty("curveVertexCounts"))
+    if counts is None or counts.default is None or list(counts.default) != [2] * count:
+        raise SelfCheckError(f"{path}: curveVertexCounts is not {count} curves of 2 vertices")
+    if _length(layer, path.AppendProperty("points")) != 2 * count:
+        raise SelfCheckError(f"{path}.points: {_length(layer, path.AppendProperty('points'))} elements, "
+                             f"expected {2 * count}")
+    if count:
+        _samples(layer, path.AppendProperty("points"), expected, 2 * count)
+        _samples(layer, path.AppendProperty("extent"), expected, 2)
 
 
 def _length(layer: Sdf.Layer, path: Sdf.Path) -> int | None:
