@@ -23,7 +23,7 @@ from marionette_lang.core.inputs import InputError, path_problem, read_bounded
 from marionette_lang.core.outputs import writable_folder, write_text_atomic
 from marionette_lang.core.take import Take, save_take
 from marionette_lang.interchange.bvh import Bvh, BvhError, decode, parse_bvh
-from marionette_lang.interchange.bvh_tree import reach, tree
+from marionette_lang.interchange.bvh_tree import Tree, reach, tree
 from marionette_lang.runtime.rotations import matrix_euler
 
 UNITS = {"cm": 0.01, "m": 1.0, "mm": 0.001, "in": 0.0254}  # metres per file unit
@@ -128,6 +128,29 @@ class Seg:
 
 
 @dataclass(frozen=True, eq=False)
+class Source:
+    """A skeleton and its motion as `convert` takes it, from any format: a BVH file (`bvh_source`) or a
+    UsdSkel skeleton (`usd_import`). Joints are in file order, parents before children."""
+
+    path: str  # the file read
+    kind: str  # what the file is, for messages: "BVH", "USD"
+    names: tuple[str, ...]  # each joint's name as the file spells it
+    parents: tuple[int, ...]  # each joint's parent, -1 for the root
+    ends: tuple[np.ndarray | None, ...]  # each joint's End Site offset (file units), or None
+    tree: Tree
+    fps: float
+    frames: int
+    meta: dict[str, str]  # the take's metadata
+
+
+def bvh_source(bvh: Bvh) -> Source:
+    """A parsed BVH as a Source. Raises BvhError (E104) for a joint that moves as a segment cannot."""
+    ends = tuple(np.array(j.end_site) if j.end_site is not None else None for j in bvh.joints)
+    return Source(bvh.path, "BVH", tuple(j.name for j in bvh.joints), tuple(j.parent for j in bvh.joints), ends,
+                  tree(bvh), bvh.fps, len(bvh.motion), {"bvh_frame_time": repr(bvh.frame_time)})
+
+
+@dataclass(frozen=True, eq=False)
 class Imported:
     name: str
     segments: tuple[Seg, ...]
@@ -141,15 +164,21 @@ def _deg_text(m: np.ndarray) -> tuple[str, str, str]:
 
 
 def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
-    """The class and its take; positions are reproduced exactly by SPEC section 5's FK."""
-    joints, frames, up_m = bvh.joints, len(bvh.motion), UP[up]
-    nodes = (t := tree(bvh)).nodes
+    """The class and its take of a BVH file; positions are reproduced exactly by SPEC section 5's FK."""
+    return convert_source(bvh_source(bvh), name, unit, up)
+
+
+def convert_source(src: Source, name: str, unit: float, up: str) -> Imported:
+    """The class and its take of any skeleton; positions are reproduced exactly by SPEC section 5's FK.
+    `unit` is metres per file unit, `up` a key of UP."""
+    joints, frames, up_m = src.names, src.frames, UP[up]
+    nodes = (t := src.tree).nodes
     kids: list[list[int]] = [[] for _ in nodes]
     for n, node in enumerate(nodes):
         if node.parent >= 0:
             kids[node.parent].append(n)
     # A BVH root named `root` (as `export bvh` writes it) is the figure's root, which has length 0.
-    merged = nodes[0].joint == 0 and identifier(joints[0].name, "joint") == "root"
+    merged = nodes[0].joint == 0 and identifier(joints[0], "joint") == "root"
     length, rot, linked = [0.0] * len(nodes), [np.eye(3)] * len(nodes), [False] * len(nodes)
     for n, node in enumerate(nodes):  # a moving child hangs from the end of its parent, whatever that is
         targets = [nodes[c].offset for c in kids[n] if nodes[c].path is None]
@@ -159,7 +188,7 @@ def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
             length[n], rot[n] = float(np.linalg.norm(targets[0])), align(targets[0])
         else:  # children at different offsets (or none): length 0, links to the ones off the joint
             linked[n] = any(_nonzero(t) for t in targets)
-    by_joint = unique([identifier(j.name, "joint") for j in joints[merged:]], {"root"})
+    by_joint = unique([identifier(j, "joint") for j in joints[merged:]], {"root"})
     names = [(["root", *by_joint] if merged else by_joint)[node.joint] for node in nodes]
     # Links in the order they are declared: before the child they lead to, or after their joint for an End Site.
     wanted = []
@@ -171,7 +200,7 @@ def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
         if linked[n] and node.end is not None and _nonzero(node.end):
             wanted.append(f"{names[n]}_to_end")
     link_names = iter(unique(wanted, set(names)))
-    segs: list[Seg] = [Seg("root", -1, 0.0, _deg_text(up_m), False, joints[0].name if merged else "")]
+    segs: list[Seg] = [Seg("root", -1, 0.0, _deg_text(up_m), False, joints[0] if merged else "")]
     series = [_constant(segs[0].rest, frames)]  # per segment: (F, 3) radians
     seg_of = [0] * len(nodes)
 
@@ -198,7 +227,7 @@ def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
             before = np.einsum("fji,kj->fik", bend, rot[node.parent])  # bend^T A_P^T
             seg_of[n] = len(segs)
             segs.append(Seg(names[n], len(segs) - 1, length[n] * unit, _deg_text(before[0] @ rot[n]), False,
-                            joint.name))
+                            joint))
             series.append(continuous(matrix_euler(np.einsum("fij,jkf,kl->fil", before, node.turns, rot[n]))))
         else:
             parent_seg, attach = (0, np.eye(3)) if node.parent < 0 else (seg_of[node.parent], rot[node.parent])
@@ -206,14 +235,14 @@ def convert(bvh: Bvh, name: str, unit: float, up: str) -> Imported:
                 attach = link(seg_of[node.parent], node.offset)
                 parent_seg = len(segs) - 1
             seg_of[n] = len(segs)
-            segs.append(Seg(names[n], parent_seg, length[n] * unit, _deg_text(attach.T @ rot[n]), False, joint.name))
+            segs.append(Seg(names[n], parent_seg, length[n] * unit, _deg_text(attach.T @ rot[n]), False, joint))
             series.append(angles_between(attach.T, node.turns, rot[n]))
         if linked[n] and node.end is not None and _nonzero(node.end):
             link(seg_of[n], node.end)
-    take = Take("angles", fps_value(bvh.fps), tuple(s.name for s in segs), name, np.stack(series, axis=1),
-                t.translation @ up_m.T * unit, source=Path(bvh.path).name,
-                meta={"bvh_frame_time": repr(bvh.frame_time), "bvh_metres_per_unit": repr(unit), "bvh_up": up})
-    return Imported(name, tuple(segs), take, _stature(t.rest, bvh, up_m) * unit)
+    meta = {**src.meta, "bvh_metres_per_unit": repr(unit), "bvh_up": up} if src.kind == "BVH" else src.meta
+    take = Take("angles", fps_value(src.fps), tuple(s.name for s in segs), name, np.stack(series, axis=1),
+                t.translation @ up_m.T * unit, source=Path(src.path).name, meta=meta)
+    return Imported(name, tuple(segs), take, _stature(t.rest, src, up_m) * unit)
 
 
 def _nonzero(v: np.ndarray) -> bool:
@@ -225,13 +254,12 @@ def _constant(rest: tuple[str, str, str], frames: int) -> np.ndarray:
     return np.broadcast_to(np.array([float(a) * DEG for a in rest]), (frames, 3))
 
 
-def _stature(offsets: np.ndarray, bvh: Bvh, up_m: np.ndarray) -> float:
+def _stature(offsets: np.ndarray, src: Source, up_m: np.ndarray) -> float:
     """The rest pose's height (world z extent of joints and End Sites) in file units."""
     pos = np.zeros_like(offsets)
-    joints = bvh.joints
-    for i, j in enumerate(joints):
-        pos[i] = offsets[i] + (pos[j.parent] if j.parent >= 0 else 0.0)
-    ends = [pos[i] + np.array(j.end_site) for i, j in enumerate(joints) if j.end_site is not None]
+    for i, parent in enumerate(src.parents):
+        pos[i] = offsets[i] + (pos[parent] if parent >= 0 else 0.0)
+    ends = [pos[i] + end for i, end in enumerate(src.ends) if end is not None]
     z = (np.vstack([pos, *ends]) @ up_m.T)[:, 2]
     return float(z.max() - z.min())
 
@@ -245,16 +273,18 @@ def fps_value(fps: float) -> float:
     return float(fps_text(fps))
 
 
-def mar_text(imp: Imported, take_file: str, source: str, up: str) -> str:
+def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "BVH", axes: str = "") -> str:
+    """OUT.mar: the class and a scene playing the take. `axes` says how the file's axes and units were
+    read (by default, from `up`, what `import bvh` did)."""
     take, frames = imp.take, imp.take.frame_count
     root = imp.segments[0]
     at = take.root_at[0] if take.root_at is not None else np.zeros(3)
+    axes = axes or ("BVH +Y up turned to +Z up." if up == "y" else "+Z up as recorded.")
     lines = [
         "marionette 1",
-        f"# Imported from `{source}` by `marionette import bvh` (docs/interchange.md): "
-        f"{sum(1 for s in imp.segments if s.joint)} BVH joints,",
-        f"# {frames} frames at {fps_text(take.fps)} fps, lengths in metres, "
-        + ("BVH +Y up turned to +Z up." if up == "y" else "+Z up as recorded."),
+        f"# Imported from `{source}` by `marionette import {kind.lower()}` (docs/interchange.md): "
+        f"{sum(1 for s in imp.segments if s.joint)} {kind} joints,",
+        f"# {frames} frame{'s' * (frames != 1)} at {fps_text(take.fps)} fps, lengths in metres, {axes}",
         "",
         f"class {imp.name} {{",
     ]

@@ -116,12 +116,21 @@ def tree(bvh: Bvh) -> Tree:
                 raise _refuse(bvh, i, *moved, f"so does `{joints[movers[0]].name}`")
             movers.append(i)
     ends = [np.array(j.end_site) if j.end_site is not None else None for j in joints]
-    if not movers:
-        nodes = tuple(Node(i, j.parent, rest[i], None, turns[i], ends[i]) for i, j in enumerate(joints))
+    return rooted(tuple(j.parent for j in joints), pos, turns, ends, movers[0] if movers else None)
+
+
+def rooted(parents: tuple[int, ...], pos: list[np.ndarray], turns: list[np.ndarray], ends: list[np.ndarray | None],
+           top: int | None) -> Tree:
+    """The nodes of joints given as local positions `pos[j]` (F, 3) and turns (3, 3, F), parents before
+    children: in their order, or re-rooted at `top`, the one child of the root whose position moves (the
+    caller has checked that no other moves). `import usd` builds its joints so too (interchange.usd_import)."""
+    rest = np.array([p[0] for p in pos])
+    if top is None:
+        nodes = tuple(Node(i, parent, rest[i], None, turns[i], ends[i]) for i, parent in enumerate(parents))
         return Tree(nodes, pos[0], rest)
-    top = movers[0]
-    stop = next((k for k in range(top + 1, len(joints)) if not _below(joints, k, top)), len(joints))
-    order = [*range(top, stop), 0, *(k for k in range(1, len(joints)) if not top <= k < stop)]
+    count = len(parents)
+    stop = next((k for k in range(top + 1, count) if not _below(parents, k, top)), count)
+    order = [*range(top, stop), 0, *(k for k in range(1, count) if not top <= k < stop)]
     new = {old: n for n, old in enumerate(order)}
     root_turns = turns[0]
     # The mover's world transform: T(p_root) R_root T(p_top) R_top. It becomes the top node; the root
@@ -136,13 +145,13 @@ def tree(bvh: Bvh) -> Tree:
         elif old == 0:
             nodes.append(Node(0, new[top], path[0], path, back, ends[0]))
         else:
-            nodes.append(Node(old, new[joints[old].parent], rest[old], None, turns[old], ends[old]))
+            nodes.append(Node(old, new[parents[old]], rest[old], None, turns[old], ends[old]))
     return Tree(tuple(nodes), translation, rest)
 
 
-def _below(joints: tuple, k: int, top: int) -> bool:  # type: ignore[type-arg]
+def _below(parents: tuple[int, ...], k: int, top: int) -> bool:
     while k > top:
-        k = joints[k].parent
+        k = parents[k]
     return k == top
 
 

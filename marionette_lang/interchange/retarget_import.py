@@ -22,12 +22,14 @@ from marionette_lang.core.ir import Body, Segment
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.core.outputs import write_text_atomic
 from marionette_lang.core.take import Take, save_take
-from marionette_lang.interchange.bvh import Bvh, BvhError, parse_bvh
+from marionette_lang.interchange.bvh import BvhError, parse_bvh
 from marionette_lang.interchange.bvh_import import (
     DEG,
     UNITS,
     Imported,
-    convert,
+    Source,
+    bvh_source,
+    convert_source,
     fps_text,
     identifier,
     output_path,
@@ -113,11 +115,12 @@ def source_body(imp: Imported) -> Body:
 Found = tuple[tuple[Link, ...], int]  # the resolved bones and the source segment carrying the root
 
 
-def links_for(bone_map: BoneMap, bvh: Bvh, imp: Imported, body: Body, diags: Diagnostics) -> Found | None:
-    """The map's bones resolved against the BVH's joints and the class's segments; None after E111."""
+def links_for(bone_map: BoneMap, src: Source, imp: Imported, body: Body, diags: Diagnostics) -> Found | None:
+    """The map's bones resolved against the source's joints (a BVH's, a USD skeleton's) and the class's
+    segments; None after E111."""
     loose = not bone_map.path  # built-in maps ignore a joint name's namespace (`mixamorig:`)
     seg_of = {s.joint: i for i, s in enumerate(imp.segments) if s.joint}
-    by_name = {(bare(j.name) if loose else j.name): n for n, j in enumerate(bvh.joints)}
+    by_name = {(bare(j) if loose else j): n for n, j in enumerate(src.names)}
     names = [s.name for s in imp.segments]
     text = diags.sources.get(bone_map.path, "")
 
@@ -125,7 +128,7 @@ def links_for(bone_map: BoneMap, bvh: Bvh, imp: Imported, body: Body, diags: Dia
         diags.error("E111", message + ("" if span else f" (map {bone_map.name})"), span, hint)
 
     def joint_point(n: int, end: bool) -> tuple[int, bool]:
-        seg = seg_of[bvh.joints[n].name]
+        seg = seg_of[src.names[n]]
         link = f"{names[seg]}_to_end"
         return (names.index(link), True) if end and link in names else (seg, end)
 
@@ -134,10 +137,10 @@ def links_for(bone_map: BoneMap, bvh: Bvh, imp: Imported, body: Body, diags: Dia
             if option in by_name:
                 return (*joint_point(by_name[option], False), by_name[option])
             base = option.removesuffix(".end")
-            if base != option and base in by_name and bvh.joints[by_name[base]].end_site is not None:
+            if base != option and base in by_name and src.ends[by_name[base]] is not None:
                 return (*joint_point(by_name[base], True), by_name[base])
         shown = options[0]
-        fail(f"`{shown}` is not a joint of `{Path(bvh.path).name}`",
+        fail(f"`{shown}` is not a joint of `{Path(src.path).name}`",
              value_span(span, text, shown) if span else None,
              did_you_mean(shown.removesuffix(".end"), by_name) or "joints: " + ", ".join(list(by_name)[:12]))
         return None
@@ -161,23 +164,23 @@ def links_for(bone_map: BoneMap, bvh: Bvh, imp: Imported, body: Body, diags: Dia
             if end is None:
                 return None
         else:  # one name: the bone to that joint's only child joint or End Site
-            joint = bvh.joints[start[2]]
-            kids = [n for n, j in enumerate(bvh.joints) if j.parent == start[2]]
-            if len(kids) + (joint.end_site is not None) != 1:
-                fail(f"`{joint.name}` has {len(kids) + (joint.end_site is not None)} children: say where its bone ends",
+            joint, has_end = src.names[start[2]], src.ends[start[2]] is not None
+            kids = [n for n, parent in enumerate(src.parents) if parent == start[2]]
+            if len(kids) + has_end != 1:
+                fail(f"`{joint}` has {len(kids) + has_end} children: say where its bone ends",
                      value_span(bone.span, text, bone.start[0]) if bone.span else None,
-                     f'{bone.segment} = ["{joint.name}", "CHILD"] (or "{joint.name}.end" for its End Site)')
+                     f'{bone.segment} = ["{joint}", "CHILD"] (or "{joint}.end" for its End Site)')
                 return None
             end = (*joint_point(kids[0], False), kids[0]) if kids else (*joint_point(start[2], True), start[2])
         links.append(Link(target, start[:2], end[:2], start[0]))
     if not links:
         fail("the map names no bones", None, "add a `[bones]` table")
         return None
-    root = lookup(bone_map.root or (bvh.joints[0].name,), bone_map.root_span)
+    root = lookup(bone_map.root or (src.names[0],), bone_map.root_span)
     return None if root is None else (tuple(links), root[0])
 
 
-def choose_map(given: str | None, bvh: Bvh, imp: Imported, body: Body,
+def choose_map(given: str | None, src: Source, imp: Imported, body: Body,
                diags: Diagnostics) -> tuple[BoneMap, Found] | None:
     """`--map` (a built-in's name or a TOML file), or the first built-in map that fits the file."""
     if given is not None:
@@ -185,14 +188,15 @@ def choose_map(given: str | None, bvh: Bvh, imp: Imported, body: Body,
             bone_map = BUILT_IN[given] if given in BUILT_IN else read_map(Path(given), diags)
         except MapError:
             return None
-        found = links_for(bone_map, bvh, imp, body, diags)
+        found = links_for(bone_map, src, imp, body, diags)
         return None if found is None else (bone_map, found)
     for bone_map in BUILT_IN.values():
-        found = links_for(bone_map, bvh, imp, body, Diagnostics())
+        found = links_for(bone_map, src, imp, body, Diagnostics())
         if found is not None:
             return bone_map, found
-    diags.error("E111", f"no built-in map fits `{Path(bvh.path).name}` onto {body.name}", None,
-                "give --map MAP.toml naming the BVH joint each segment follows (docs/interchange.md, Retargeting); "
+    diags.error("E111", f"no built-in map fits `{Path(src.path).name}` onto {body.name}", None,
+                f"give --map MAP.toml naming the {src.kind} joint each segment follows (docs/interchange.md, "
+                "Retargeting); "
                 "built-in maps: " + ", ".join(BUILT_IN))
     return None
 
@@ -210,35 +214,43 @@ def import_onto(src: Path, output: Path | None, onto: str, *, species: str | Non
         return Exit.INPUT_ERROR
     name = identifier(out.stem, "figure")
     try:
-        bvh = parse_bvh(data, str(src))
-        imp = convert(bvh, name, UNITS[length_unit] * scale, up)
+        source = bvh_source(parse_bvh(data, str(src)))
+        imp = convert_source(source, name, UNITS[length_unit] * scale, up)
     except BvhError as exc:
         report(diags, exc, data)
         diags.print()
         return Exit.INPUT_ERROR
-    chosen = choose_map(map_file, bvh, imp, target.body, diags)
+    meta = {"bvh_up": up, "bvh_metres_per_unit": repr(UNITS[length_unit] * scale)}
+    return write_onto(source, imp, target, out, map_file=map_file, ignore_limits=ignore_limits, meta=meta,
+                      diags=diags)
+
+
+def write_onto(source: Source, imp: Imported, target: Target, out: Path, *, map_file: str | None,
+               ignore_limits: bool, meta: dict[str, str], diags: Diagnostics) -> int:
+    """The retargeting step `import bvh --onto` and `import usd --onto` share: the source's own class and
+    take (`imp`) onto `target` by a map; writes OUT.mar and OUT.npz, or prints E111 and writes nothing."""
+    chosen = choose_map(map_file, source, imp, target.body, diags)
     if chosen is None:
         diags.print()
         return Exit.INPUT_ERROR
     bone_map, (links, root) = chosen
-    body = target.body
+    body, name, kind = target.body, imp.name, source.kind
     assert imp.take.angles is not None and imp.take.root_at is not None
     limits = open_ranges(body) if ignore_limits else None
     done = retarget(source_body(imp), imp.take.angles, imp.take.root_at, body, links, root, imp.take.fps, limits)
     take_path = out.with_name(f"{out.stem}.npz")
-    meta = {"retarget_map": bone_map.name, "retarget_scale": repr(done.scale), "bvh_up": up,
-            "retarget_limits": "ignored" if ignore_limits else "kept",
-            "bvh_metres_per_unit": repr(UNITS[length_unit] * scale)}
+    meta = {"retarget_map": bone_map.name, "retarget_scale": repr(done.scale),
+            "retarget_limits": "ignored" if ignore_limits else "kept", **meta}
     save_take(take_path, Take("angles", imp.take.fps, body.names, body.class_name, done.angles, done.root_at,
-                              source=Path(bvh.path).name, meta=meta))
-    frames = imp.take.frame_count
+                              source=Path(source.path).name, meta=meta))
+    frames, src = imp.take.frame_count, Path(source.path)
     write_text_atomic(out, "\n".join([
-        "marionette 1", f"# Retargeted from `{src.name}` onto {body.name} by `marionette import bvh --onto` "
+        "marionette 1", f"# Retargeted from `{src.name}` onto {body.name} by `marionette import {kind.lower()} --onto` "
         f"(map {bone_map.name}; docs/interchange.md, Retargeting).", target.use, "",
         f"scene {name} {{", f"  fps {fps_text(imp.take.fps)}", f"  frames 0..{frames - 1}",
         f"  figure {name} : {body.name} {{", "    at 0m 0m 0m", "    facing 0deg", f'    take "{take_path.name}"',
         "  }", "}", ""]))
-    print(f"wrote {out} and {take_path.name} ({body.name}: {len(links)} segments follow the BVH by map "
+    print(f"wrote {out} and {take_path.name} ({body.name}: {len(links)} segments follow the {kind} by map "
           f"{bone_map.name}, {frames} frame{'s' * (frames != 1)} at {fps_text(imp.take.fps)} fps)")
     worst = max(done.errors, key=done.errors.__getitem__)
     print(f"{src}: retargeted: root travel x {done.scale:.3f}; median direction error {worst} "
