@@ -273,10 +273,19 @@ def fps_value(fps: float) -> float:
     return float(fps_text(fps))
 
 
-def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "BVH", axes: str = "") -> str:
-    """OUT.mar: the class and a scene playing the take. `axes` says how the file's axes and units were
-    read (by default, from `up`, what `import bvh` did)."""
-    take, frames = imp.take, imp.take.frame_count
+def scene_lines(name: str, of: str, fps: float, take_file: str, frames: tuple[int, int], start: int = 0) -> list[str]:
+    """The scene of an imported take: one figure `name : of` at the origin playing it from frame `start`."""
+    return [f"scene {name} {{", f"  fps {fps_text(fps)}", f"  frames {frames[0]}..{frames[1]}",
+            f"  figure {name} : {of} {{", "    at 0m 0m 0m", "    facing 0deg",
+            f'    take "{take_file}"' + (f" from {start}" if start else ""), "  }", "}", ""]
+
+
+def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "BVH", axes: str = "",
+             frames: tuple[int, int] | None = None, start: int = 0) -> str:
+    """OUT.mar: the class and a scene playing the take (over `frames`, by default the take's, from frame
+    `start`). `axes` says how the file's axes and units were read (by default, from `up`, what `import
+    bvh` did)."""
+    take, frames_ = imp.take, imp.take.frame_count
     root = imp.segments[0]
     at = take.root_at[0] if take.root_at is not None else np.zeros(3)
     axes = axes or ("BVH +Y up turned to +Z up." if up == "y" else "+Z up as recorded.")
@@ -284,7 +293,7 @@ def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "B
         "marionette 1",
         f"# Imported from `{source}` by `marionette import {kind.lower()}` (docs/interchange.md): "
         f"{sum(1 for s in imp.segments if s.joint)} {kind} joints,",
-        f"# {frames} frame{'s' * (frames != 1)} at {fps_text(take.fps)} fps, lengths in metres, {axes}",
+        f"# {frames_} frame{'s' * (frames_ != 1)} at {fps_text(take.fps)} fps, lengths in metres, {axes}",
         "",
         f"class {imp.name} {{",
     ]
@@ -302,9 +311,7 @@ def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "B
         elif seg.locked:
             text += "  # fixed link"
         lines.append(text)
-    lines += ["}", "", f"scene {imp.name} {{", f"  fps {fps_text(take.fps)}", f"  frames 0..{frames - 1}",
-              f"  figure {imp.name} : {imp.name} {{", "    at 0m 0m 0m", "    facing 0deg",
-              f'    take "{take_file}"', "  }", "}", ""]
+    lines += ["}", "", *scene_lines(imp.name, imp.name, take.fps, take_file, frames or (0, frames_ - 1), start)]
     return "\n".join(lines)
 
 

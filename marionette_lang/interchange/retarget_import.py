@@ -35,6 +35,7 @@ from marionette_lang.interchange.bvh_import import (
     output_path,
     read_input,
     report,
+    scene_lines,
 )
 from marionette_lang.interchange.retarget import Link, retarget
 from marionette_lang.interchange.retarget_maps import BUILT_IN, BoneMap, bare
@@ -226,9 +227,11 @@ def import_onto(src: Path, output: Path | None, onto: str, *, species: str | Non
 
 
 def write_onto(source: Source, imp: Imported, target: Target, out: Path, *, map_file: str | None,
-               ignore_limits: bool, meta: dict[str, str], diags: Diagnostics) -> int:
+               ignore_limits: bool, meta: dict[str, str], diags: Diagnostics, scene: tuple[int, int] | None = None,
+               start: int = 0) -> int:
     """The retargeting step `import bvh --onto` and `import usd --onto` share: the source's own class and
-    take (`imp`) onto `target` by a map; writes OUT.mar and OUT.npz, or prints E111 and writes nothing."""
+    take (`imp`) onto `target` by a map; writes OUT.mar (its scene over `scene`, by default the take's
+    frames, playing the take from `start`) and OUT.npz, or prints E111 and writes nothing."""
     chosen = choose_map(map_file, source, imp, target.body, diags)
     if chosen is None:
         diags.print()
@@ -247,9 +250,7 @@ def write_onto(source: Source, imp: Imported, target: Target, out: Path, *, map_
     write_text_atomic(out, "\n".join([
         "marionette 1", f"# Retargeted from `{src.name}` onto {body.name} by `marionette import {kind.lower()} --onto` "
         f"(map {bone_map.name}; docs/interchange.md, Retargeting).", target.use, "",
-        f"scene {name} {{", f"  fps {fps_text(imp.take.fps)}", f"  frames 0..{frames - 1}",
-        f"  figure {name} : {body.name} {{", "    at 0m 0m 0m", "    facing 0deg", f'    take "{take_path.name}"',
-        "  }", "}", ""]))
+        *scene_lines(name, body.name, imp.take.fps, take_path.name, scene or (0, frames - 1), start)]))
     print(f"wrote {out} and {take_path.name} ({body.name}: {len(links)} segments follow the {kind} by map "
           f"{bone_map.name}, {frames} frame{'s' * (frames != 1)} at {fps_text(imp.take.fps)} fps)")
     worst = max(done.errors, key=done.errors.__getitem__)
