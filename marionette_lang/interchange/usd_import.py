@@ -44,8 +44,8 @@ from marionette_lang.interchange.bvh_tree import rooted
 MAX_USD_BYTES = 1 << 31  # 2 GB: a larger file is refused before pxr reads it
 MAX_FRAMES = 10_000_000  # as `import bvh`
 MOVES = 1e-5  # a joint moves when its position in its parent's frame strays this far (of the skeleton's size)
-SNAP = 1e-7  # metres: offsets shorter than this are 0, and a joint's children closer than this share one offset
-EVEN = 1e-6  # time samples are evenly spaced when every step is within this fraction of the first
+SNAP = 1e-7  # metres: offsets are rounded to this, and a joint's children closer than this share one offset
+EVEN = 1e-6  # a sample is on the grid of the smallest step when within this fraction of a step of it
 USD_DEFAULT_METRES = 0.01  # UsdGeom's metersPerUnit when a stage does not author it
 
 
@@ -100,7 +100,7 @@ def _not_usd(path: Path, text: str) -> UsdImportError:
     why = reasons[0]
     if "Cannot determine file format" in why:
         return UsdImportError("E113", f"not a USD file: `{path.name}` has no USD extension", None, _NOT_USD)
-    m = re.match(r".*?:(\d+):(\d+): (.*)", why)
+    m = re.search(r"'[^'\n]*?:(\d+):(\d+): ([^'\n]*)", text)  # the text parser's `path:line:col: why`
     if m:
         return UsdImportError("E113", f"not a USD stage: {m[3].strip()}", None, _NOT_USD, (int(m[1]), int(m[2])))
     return UsdImportError("E113", f"not a USD stage: {why.replace('@', '`')}", None, _NOT_USD)
@@ -152,20 +152,25 @@ def _times(prim: object, anim: object) -> list[float]:
     return sorted(times)
 
 
-def _evenly(times: list[float], where: str) -> float:
-    """The step between samples; E120 when they are not evenly spaced."""
+def _grid(times: list[float], where: str) -> tuple[list[float], float]:
+    """Every time code of the samples' grid, first to last, and its step (the smallest gap between samples);
+    E120 when a sample is off that grid. Exporters leave out samples where nothing changes (Blender does):
+    the frames between are what USD interpolates there, as every consumer plays them."""
     if len(times) < 2:
-        return 1.0
-    steps = np.diff(times)
-    step = float(steps[0])
-    off = np.flatnonzero(np.abs(steps - step) > EVEN * step)
+        return times, 1.0
+    step = float(np.diff(times).min())
+    k = (np.array(times) - times[0]) / step
+    off = np.flatnonzero(np.abs(k - np.round(k)) > EVEN)
     if off.size:
-        k = int(off[0])
-        raise UsdImportError("E120", f"the animation's time samples are not evenly spaced: {times[k]:g} to "
-                             f"{times[k + 1]:g} after steps of {step:g} time codes", where,
+        n = int(off[0])
+        raise UsdImportError("E120", f"the animation's time samples are not on one grid: {times[n]:g} after "
+                             f"{times[n - 1]:g}, with samples {step:g} time codes apart elsewhere", where,
                              "a take has one sample per frame: bake the animation at every frame (Blender: "
-                             "Export Animation with the scene's frame step 1)")
-    return step
+                             "Export Animation, with the scene's frame step 1)")
+    count = round(float(k[-1])) + 1
+    if count > MAX_FRAMES:
+        raise UsdImportError("E120", f"{count:,} frames of time samples: more than {MAX_FRAMES:,}", where)
+    return [times[0] + n * step for n in range(count)], step
 
 
 def _polar(m: np.ndarray) -> np.ndarray:
@@ -205,9 +210,7 @@ def read_skeleton(path: Path, wanted: str | None = None) -> UsdSkeleton:
     anim = query.GetAnimQuery()
     times = _times(prim, anim)
     anim_where = str(anim.GetPrim().GetPath()) if anim else where
-    step = _evenly(times, anim_where)
-    if len(times) > MAX_FRAMES:
-        raise UsdImportError("E120", f"{len(times):,} time samples: more than {MAX_FRAMES:,} frames", anim_where)
+    times, step = _grid(times, anim_where)
     animated = bool(times)
     codes = [Usd.TimeCode(t) for t in times] or [Usd.TimeCode.Default()]
     metres = float(UsdGeom.GetStageMetersPerUnit(stage)) if stage.HasAuthoredMetadata("metersPerUnit") \
@@ -239,15 +242,23 @@ def read_skeleton(path: Path, wanted: str | None = None) -> UsdSkeleton:
     source = Source(source.path, source.kind, source.names, source.parents, source.ends, source.tree, fps,
                     len(codes), {"usd_skeleton": where, "usd_metres_per_unit": repr(metres), "usd_up": up,
                                  "usd_time_codes": sampled})
-    frames, start = None, 0
-    if times and abs(step - 1.0) <= EVEN and float(times[0]).is_integer() and times[0] >= 0:
-        first, last = int(times[0]), int(times[0]) + len(times) - 1
-        if stage.HasAuthoredMetadata("startTimeCode") and stage.HasAuthoredMetadata("endTimeCode"):
-            s, e = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-            if float(s).is_integer() and float(e).is_integer() and 0 <= s <= e:
-                first, last = min(first, int(s)), max(last, int(e))
-        frames, start = (first, last), int(times[0])
-    return UsdSkeleton(source, where, frames, start, metres, up, animated)
+    return UsdSkeleton(source, where, *_timeline(stage, times, step), metres, up, animated)
+
+
+def _timeline(stage: object, times: list[float], step: float) -> tuple[tuple[int, int] | None, int]:
+    """The scene's frames and the frame the take starts on. Time code = frame, as our stages are written,
+    when the samples are one time code apart on whole codes from 0 on (or there are none): the scene spans
+    the stage's start..end time codes and the samples. Otherwise frames 0..N-1, as `import bvh` writes."""
+    if times and not (abs(step - 1.0) <= EVEN and float(times[0]).is_integer() and times[0] >= 0):
+        return None, 0
+    span: list[int] = [int(times[0]), int(times[0]) + len(times) - 1] if times else []
+    if stage.HasAuthoredMetadata("startTimeCode") and stage.HasAuthoredMetadata("endTimeCode"):
+        s, e = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        if float(s).is_integer() and float(e).is_integer() and 0 <= s <= e:
+            span += [int(s), int(e)]
+    if not span:
+        return None, 0
+    return (min(span), max(span)), int(times[0]) if times else 0
 
 
 def _source(path: Path, tokens: list[str], parents: tuple[int, ...], at: np.ndarray, frame: np.ndarray,
@@ -274,7 +285,7 @@ def _source(path: Path, tokens: list[str], parents: tuple[int, ...], at: np.ndar
         if float(stray.max(initial=0.0)) > MOVES * size:
             movers.append(j)
             continue
-        pos[j] = np.broadcast_to(np.where(np.abs(mean) < SNAP, 0.0, mean), local.shape)
+        pos[j] = np.broadcast_to(np.round(mean / SNAP) * SNAP + 0.0, local.shape)  # to 0.1 um: float noise gone
     for j in movers:
         if parents[j] != 0 or len(movers) > 1:
             other = next(tokens[k] for k in movers if k != j) if len(movers) > 1 else None
