@@ -55,7 +55,7 @@ COMMANDS = {c.name: c for c in (
     Command("diff", "diff", "a semantic diff of two versions (files or REV:path from git)"),
     Command("new", "new", "create a project scaffold in ./NAME (docs/new.md)"),
     Command("lsp", "lsp", "a language server on stdin and stdout, for editors (docs/editors.md)"),
-    Command("import", "import_", "BVH to a class and take, or onto a declared one; C3D/TRC markers to a take"),
+    Command("import", "import_", "BVH or USD skeleton to a class and take, or onto a declared one; C3D/TRC to a take"),
     Command("export", "export", "a compiled figure's motion as BVH"),
 )}
 # The order an unknown command's message lists them in, kept as it was.

@@ -15,7 +15,7 @@ from pathlib import Path
 from marionette_lang.commands.options import Parser, bvh_conventions, force, refused, source_and_output
 
 NAME = "import"
-HELP = "BVH or USD skeleton to a class and take, or onto a declared one; C3D/TRC markers to a take"
+HELP = "BVH or USD skeleton to a class and take, or onto a declared one; C3D/TRC to a take"
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:

@@ -281,10 +281,10 @@ def scene_lines(name: str, of: str, fps: float, take_file: str, frames: tuple[in
 
 
 def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "BVH", axes: str = "",
-             frames: tuple[int, int] | None = None, start: int = 0) -> str:
+             frames: tuple[int, int] | None = None, start: int = 0, note: str = "") -> str:
     """OUT.mar: the class and a scene playing the take (over `frames`, by default the take's, from frame
     `start`). `axes` says how the file's axes and units were read (by default, from `up`, what `import
-    bvh` did)."""
+    bvh` did); `note` is one more comment line for the header."""
     take, frames_ = imp.take, imp.take.frame_count
     root = imp.segments[0]
     at = take.root_at[0] if take.root_at is not None else np.zeros(3)
@@ -294,6 +294,7 @@ def mar_text(imp: Imported, take_file: str, source: str, up: str, kind: str = "B
         f"# Imported from `{source}` by `marionette import {kind.lower()}` (docs/interchange.md): "
         f"{sum(1 for s in imp.segments if s.joint)} {kind} joints,",
         f"# {frames_} frame{'s' * (frames_ != 1)} at {fps_text(take.fps)} fps, lengths in metres, {axes}",
+        *([f"# {note}"] if note else []),
         "",
         f"class {imp.name} {{",
     ]
@@ -342,11 +343,17 @@ def import_bvh(src: Path, output: Path | None = None, *, length_unit: str = "cm"
         diags.print()
         return Exit.INPUT_ERROR
     take_path = out.with_name(f"{out.stem}.npz")
-    text = mar_text(imp, take_path.name, src.name, up)
+    return write_imported(out, imp, mar_text(imp, take_path.name, src.name, up), "BVH joints")
+
+
+def write_imported(out: Path, imp: Imported, text: str, joints: str) -> int:
+    """OUT.mar (`text`) and its take, then the one line saying so; `joints` names what the segments came
+    from ("BVH joints", "joints of /Armature/Skeleton")."""
+    take_path = out.with_name(f"{out.stem}.npz")
     save_take(take_path, imp.take)
     write_text_atomic(out, text)
     frames = imp.take.frame_count
-    print(f"wrote {out} and {take_path.name} (class {name}: {len(imp.segments)} segments from "
-          f"{sum(1 for s in imp.segments if s.joint)} BVH joints, {frames} frame{'s' * (frames != 1)} at "
+    print(f"wrote {out} and {take_path.name} (class {imp.name}: {len(imp.segments)} segments from "
+          f"{sum(1 for s in imp.segments if s.joint)} {joints}, {frames} frame{'s' * (frames != 1)} at "
           f"{fps_text(imp.take.fps)} fps)")
     return Exit.OK

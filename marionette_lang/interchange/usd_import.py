@@ -27,17 +27,16 @@ import numpy as np
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.exits import Exit
 from marionette_lang.core.inputs import InputError, read_bounded
-from marionette_lang.core.outputs import write_text_atomic
-from marionette_lang.core.take import save_take
 from marionette_lang.interchange.bvh import decode
 from marionette_lang.interchange.bvh_import import (
     UP,
     Source,
     convert_source,
-    fps_text,
     identifier,
     mar_text,
     output_path,
+    read_input,
+    write_imported,
 )
 from marionette_lang.interchange.bvh_tree import rooted
 
@@ -357,12 +356,8 @@ def import_usd(src: Path, output: Path | None = None, *, skeleton: str | None = 
         target = find_target(onto, species, out, diags)
         if target is None:
             out = None
-    if out is not None:
-        try:
-            read_bounded(src, MAX_USD_BYTES)
-        except InputError as exc:
-            diags.error("E100", f"cannot read `{src}`: {exc.reason}", None, "check the path")
-            out = None
+    if out is not None and read_input(src, diags, MAX_USD_BYTES) is None:
+        out = None
     if out is None:
         diags.print()
         return Exit.INPUT_ERROR
@@ -388,13 +383,6 @@ def import_usd(src: Path, output: Path | None = None, *, skeleton: str | None = 
                           meta=read.source.meta, diags=diags, scene=read.frames, start=read.start)
     axes = ("+Y up turned to +Z up" if read.up == "Y" else "+Z up as authored") + (
         f", {read.metres:g} m per stage unit." if read.metres != 1.0 else ".")
-    text = mar_text(imp, take_path.name, src.name, "z", "USD", axes, read.frames, read.start)
-    text = text.replace("\n\nclass ", f"\n# Skeleton {read.prim}"
-                        + ("" if read.animated else ", not animated: its rest pose") + ".\n\nclass ", 1)
-    save_take(take_path, imp.take)
-    write_text_atomic(out, text)
-    frames = imp.take.frame_count
-    print(f"wrote {out} and {take_path.name} (class {name}: {len(imp.segments)} segments from "
-          f"{sum(1 for s in imp.segments if s.joint)} joints of {read.prim}, {frames} frame{'s' * (frames != 1)} at "
-          f"{fps_text(imp.take.fps)} fps)")
-    return Exit.OK
+    note = f"Skeleton {read.prim}" + ("" if read.animated else ", not animated: its rest pose") + "."
+    text = mar_text(imp, take_path.name, src.name, "z", "USD", axes, read.frames, read.start, note)
+    return write_imported(out, imp, text, f"joints of {read.prim}")
