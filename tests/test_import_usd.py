@@ -366,6 +366,8 @@ BROKEN = {  # name -> (file, text, extra arguments, code, what the message says,
     "parent after child": ("walk.usda", ANIMATED.replace('"Hips", "Hips/Spine", "Hips/Spine/Head"]\n        uniform',
                                                          '"Hips/Spine", "Hips", "Hips/Spine/Head"]\n        uniform'),
                            (), "E120", "skeleton `/Fig/Skel`", 10),
+    "a value that is not a number": ("walk.usda", ANIMATED.replace("1: [(0.1, 0, 1)", "1: [(nan, 0, 1)"), (),
+                                     "E120", "not finite numbers at time code 1", 19),
     "no joints": ("walk.usda", '#usda 1.0\ndef Skeleton "Skel"\n{\n}\n', (), "E120", "has no joints", 2),
 }
 

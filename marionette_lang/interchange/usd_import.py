@@ -223,6 +223,11 @@ def read_skeleton(path: Path, wanted: str | None = None) -> UsdSkeleton:
         world = np.array(query.ComputeJointSkelTransforms(code)) @ np.array(xforms.GetLocalToWorldTransform(prim))
         skel.append(world)
     mats = np.stack(skel)  # (F, J, 4, 4), row vectors: position is row 3
+    bad = np.flatnonzero(~np.isfinite(mats).all(axis=(1, 2, 3)))
+    if bad.size:
+        raise UsdImportError("E120", f"the joint transforms are not finite numbers at time code "
+                             f"{times[int(bad[0])] if times else 'default'}", anim_where,
+                             "re-export the animation: every translation, rotation and scale a number")
     at = np.einsum("ij,fkj->fki", turn, mats[:, :, 3, :3]) * metres  # (F, J, 3) metres, +Z up
     world_rot = _polar(np.einsum("ij,fkjl->fkil", turn, mats[:, :, :3, :3].transpose(0, 1, 3, 2)))
     xforms.SetTime(codes[0])  # the pose whose joint frames become the class's: the bind pose, else the rest pose
