@@ -173,6 +173,14 @@ def test_other_namings_pick_their_map(tmp_path: Path) -> None:
     assert main(["import", "bvh", str(tmp_path / "mixamo.bvh"), "-o", str(tmp_path / "c.mar"), *CMU_ARGS,
                  "--onto", "std.human"]) == 0
     assert "map mixamo" in (tmp_path / "c.mar").read_text()
+    # Blender's USD export spells the namespace with `_` (a prim name has no `:`): the map still matches.
+    usd_spelt = {k: v.replace("mixamorig:", "mixamorig_") for k, v in pairs.items()}
+    (tmp_path / "mixamo_usd.bvh").write_text(_rename(text, usd_spelt))
+    assert main(["import", "bvh", str(tmp_path / "mixamo_usd.bvh"), "-o", str(tmp_path / "d.mar"), *CMU_ARGS,
+                 "--onto", "std.human"]) == 0
+    assert "map mixamo" in (tmp_path / "d.mar").read_text()
+    c, d = (np.load(tmp_path / f"{n}.npz") for n in "cd")
+    assert np.array_equal(c["angles"], d["angles"])
 
 
 def _rename(text: str, pairs: dict[str, str]) -> str:

@@ -9,6 +9,7 @@ MotionBuilder release) and Mixamo's (`mixamorig:` or any other namespace prefix 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from marionette_lang.core.diagnostics import Span
@@ -99,6 +100,10 @@ MIXAMO = BoneMap("mixamo", ("Hips",), _sides({
 BUILT_IN = {m.name: m for m in (CMU, CMU_MB, MIXAMO)}
 
 
+_USD_NAMESPACE = re.compile(r"^mixamorig\d*_")  # a USD prim name has no `:`: Blender writes `mixamorig_Hips`
+
+
 def bare(name: str) -> str:
-    """A joint name without its namespace (`mixamorig:LeftArm` -> `LeftArm`), as built-in maps match it."""
-    return name.rsplit(":", 1)[-1]
+    """A joint name without its namespace (`mixamorig:LeftArm` -> `LeftArm`), as built-in maps match
+    it; also Mixamo's namespace as a USD exporter spells it (`mixamorig_LeftArm`, `mixamorig1_Hips`)."""
+    return _USD_NAMESPACE.sub("", name.rsplit(":", 1)[-1])
