@@ -18,7 +18,7 @@ from lark import Token, Tree
 from marionette_lang.compiler.samples import SampleChecks
 from marionette_lang.compiler.syntax import span
 from marionette_lang.core.diagnostics import Span
-from marionette_lang.core.ir import Body, Samples
+from marionette_lang.core.ir import Body, Layer, Samples
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.core.take import Take, TakeError, load_take
 
@@ -63,7 +63,8 @@ class MotionSources(SampleChecks):
         held = self.within_limits(angles, body, f"take `{label}`", where, start, take.fps / fps)
         if held is None:
             return None
-        return Samples("take", label, start, take.fps / fps, held, root_at, span(path, part))
+        drives = Layer(tuple(sorted(index[n] for n in take.names)))  # the segments it carries
+        return Samples("take", label, start, take.fps / fps, held, root_at, span(path, part), drives)
 
     def _typed(self, take: Take, label: str, figure: str, body: Body, where: Span) -> bool:
         """A take is for a class, like a script: usable by that class and the classes extending it."""
@@ -98,7 +99,8 @@ class MotionSources(SampleChecks):
         held = self.within_limits(solution.angles, body, f"take `{label}`", where, start, take.fps / fps)
         if held is None:
             return None
-        return Samples("take", label, start, take.fps / fps, held, solution.root_at, where)
+        drives = Layer(tuple(sorted({0, *(index[n] for n in take.names)})))  # its points' segments and the root
+        return Samples("take", label, start, take.fps / fps, held, solution.root_at, where, drives)
 
     # -- walks ---------------------------------------------------------------------------
     def walk(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:

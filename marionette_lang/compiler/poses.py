@@ -157,6 +157,16 @@ class Poses:
             self._values[key] = self._compute(name, body)
         return self._values[key]
 
+    def named(self, name: str, body: Body) -> frozenset[int]:
+        """The segments a pose sets, through its base poses (a line naming the root, with angles or
+        `at`, sets the root): what a script keying it drives (docs/motion.md, "Layers"). `rest` sets
+        none; names the body lacks are the errors `values` reports."""
+        decl = self.decl(name) if name != REST else None
+        if decl is None:
+            return frozenset()
+        index = {seg.name: i for i, seg in enumerate(body.segments)}
+        return frozenset(index[e.segment] for entries in decl.chain for e in entries if e.segment in index)
+
     def _compute(self, name: str, body: Body) -> PoseValues | None:
         if name == REST:
             return PoseValues(tuple(s.rest for s in body.segments), body.root_at)

@@ -1,7 +1,8 @@
 """Scenes: figures with their plays, walks and takes, and cameras.
 
 A `play` starts a script (compiler.scripts resolves it into a clip) at a scene frame;
-script frames map to scene frames by the ratio of rates.
+script frames map to scene frames by the ratio of rates. A figure's sources are layers, ordered
+by start (compiler.layers reads their options and checks what the layering hides).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from lark import Token, Tree
 from marionette_lang.compiler import budget, units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
+from marionette_lang.compiler.layers import check_layers, check_limits, with_layer
 from marionette_lang.compiler.motion import MotionSources
 from marionette_lang.compiler.poses import Poses
 from marionette_lang.compiler.scripts import DEFAULT_FPS, Scripts
@@ -141,6 +143,8 @@ class Scenes:
             return None  # refused from the declared sizes, before a frame is sampled
         for figure in figures:
             self.scripts.check_frames(decl.name, figure, frames[0], frames[1])
+            check_layers(self.diags, decl.name, figure, frames[0], frames[1])
+            check_limits(self.diags, self.motion.clamp, decl.name, figure, frames[0], frames[1])
         return Scene(decl.name, fps, frames[0], frames[1], tuple(figures), tuple(cameras), decl.span)
 
     def _fits(self, decl: Decl, frames: tuple[int, int], figures: list[Figure], where: Span, declared: bool) -> bool:
@@ -213,16 +217,13 @@ class Scenes:
                 value = self._num(path, part.children[0], units.ANGLE)
                 ok = ok and value is not None
                 facing = value if value is not None else 0.0
-            elif part.data == "play":
-                clip = self._play(path, part, name, body, fps)
-                ok = ok and clip is not None
-                if clip is not None:
-                    clips.append(clip)
-            elif part.data in ("walk", "take"):
-                source = (self.motion.walk if part.data == "walk" else self.takes.take)(path, part, name, body, fps)
-                ok = ok and source is not None
-                if source is not None:
-                    clips.append(source)
+            elif part.data in ("play", "walk", "take"):
+                read = {"play": self._play, "walk": self.motion.walk, "take": self.takes.take}[part.data]
+                source = read(path, part, name, body, fps)
+                layered = None if source is None else with_layer(self.diags, path, part, source)
+                ok = ok and layered is not None
+                if layered is not None:
+                    clips.append(layered)
         if not ok:
             return None
         clips.sort(key=lambda c: c.start)
@@ -230,7 +231,7 @@ class Scenes:
         return Figure(name, body, at, facing, tuple(clips), span(path, item.children[0]), own)
 
     def _play(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Clip | None:
-        script_tok, start_tok = part.children
+        script_tok, start_tok = part.children[:2]
         script = str(script_tok)
         decl = self.table.script.get(script)
         if decl is None:

@@ -21,10 +21,11 @@ from marionette_lang.compiler.declarations import Decl, Table
 from marionette_lang.compiler.poses import AXIS_LETTERS, REST, Entry, Poses, deg
 from marionette_lang.compiler.syntax import child, span, subtrees, tokens
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import AXES, EASES, INTERPOLATIONS, Body, Clip, Figure, PoseValues, Track
+from marionette_lang.core.ir import AXES, EASES, INTERPOLATIONS, Body, Clip, Figure, Layer, PoseValues, Track
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.curves import LIMIT_TOLERANCE, hold_limits
 from marionette_lang.runtime.inbetween import fixed_axes, sample_clip
+from marionette_lang.runtime.layers import active_from, covers, driven
 
 DEFAULT_FPS = 30.0
 CHUNK = 8192  # scene frames sampled at once by `check_frames`: bounded memory for long scenes
@@ -107,8 +108,9 @@ class Scripts:
         if not ok or mode is None or tracks is None:
             return None
         rate = (fps if fps is not None else scene_fps) / scene_fps
+        drives = {t.segment for t in tracks}.union(*(self.poses.named(str(k.children[0]), body) for k in key_items))
         return Clip(script.name, start, rate, tuple(frames), tuple(keys), where, mode,
-                    tuple(eases) if any(e != "linear" for e in eases) else (), tracks)
+                    tuple(eases) if any(e != "linear" for e in eases) else (), tracks, Layer(tuple(sorted(drives))))
 
     def _key_pose(self, path: str, tok: Token, pose: str, target: str, script: str, body: Body) -> PoseValues | None:
         if pose != REST:
@@ -216,11 +218,14 @@ class Scripts:
         E048, or with --clamp the warnings W047 and W048 (the runtime's `hold_limits` clamps the
         same frames). Frames a play holds before its start or after its end are represented by one."""
         clips = figure.clips
+        starts, hidden = active_from(clips), covers(figure)  # where later layers hide each (runtime.layers)
         for n, clip in enumerate(clips):
             if not isinstance(clip, Clip) or hold_limits(np.array([k.angles for k in clip.keys]), figure.body)[1].any():
                 continue  # a key outside its limit has been reported (E040): its curve would only repeat that
-            lo = first if n == 0 else max(first, clip.start)
-            hi = last if n == len(clips) - 1 else min(last, clips[n + 1].start - 1)
+            shown = driven(clip.layer, len(figure.body.segments))
+            until = hidden[n][shown].max(initial=-np.inf)  # the first frame no segment of it shows
+            lo = first if starts[n] == -np.inf else max(first, clip.start)
+            hi = last if until == np.inf else min(last, int(until) - 1)
             lo, hi = max(lo, clip.start - 1), min(hi, clip.start + math.ceil(clip.length / clip.rate) + 1)
             found: dict[tuple[int, int], list[float]] = {}  # (segment, axis or -1 for its lock) -> first hit
             for a in range(lo, hi + 1, CHUNK):
@@ -228,6 +233,9 @@ class Scripts:
                 t = (frames - clip.start) * clip.rate
                 angles = sample_clip(clip, t, fixed_axes(figure.body))[0]
                 _, outside, broken = hold_limits(angles, figure.body)
+                seen = frames[:, None] < np.where(shown, hidden[n], -np.inf)[None]  # (F, S): what shows
+                outside &= seen[:, :, None]
+                broken &= seen
                 hits = [(s, ax, outside[:, s, ax]) for s, ax in zip(*np.nonzero(outside.any(axis=0)), strict=True)]
                 hits += [(s, -1, broken[:, s]) for s in np.nonzero(broken.any(axis=0))[0]]
                 for s, ax, rows in hits:

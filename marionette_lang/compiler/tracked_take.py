@@ -22,7 +22,7 @@ from marionette_lang.compiler.motion import MotionSources
 from marionette_lang.compiler.syntax import child, span
 from marionette_lang.compiler.trackers import Trackers
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import Body, RecordingError, RecordingProcessor, Samples, Tracker
+from marionette_lang.core.ir import Body, Layer, RecordingError, RecordingProcessor, Samples, Tracker
 from marionette_lang.core.names import did_you_mean
 
 RECORDING = ".mtake"  # what `marionette record` writes
@@ -130,7 +130,9 @@ class TrackedTakes:
         held = self.motion.within_limits(angles, body, what, where, start, rate / fps)
         if held is None:
             return None
-        return Samples("take", label, start, rate / fps, held, root_at, span(path, part))
+        bound = {0, *(g.segment for g in tracker.groups), *(d.segment for d in tracker.derived),
+                 *(m.segment for m in tracker.markers)}  # what the tracker binds, and the root it places
+        return Samples("take", label, start, rate / fps, held, root_at, span(path, part), Layer(tuple(sorted(bound))))
 
     @staticmethod
     def _class_of(tree: Tree) -> str:

@@ -7,13 +7,14 @@ mapped onto the figure's body (runtime.walk_map) and solved to angles (runtime.s
 
 from __future__ import annotations
 
+import numpy as np
 from lark import Token, Tree
 
 from marionette_lang.compiler import units
 from marionette_lang.compiler.samples import SampleChecks
 from marionette_lang.compiler.syntax import span, subtrees
 from marionette_lang.core.diagnostics import Span
-from marionette_lang.core.ir import Body, Samples
+from marionette_lang.core.ir import Body, Layer, Samples
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.walk import TIMINGS
 
@@ -93,17 +94,20 @@ def read_walk(src: SampleChecks, path: str, part: Tree, figure: str, body: Body,
             raise ValueError(f"the walk would last {count:,} frames, more than {MAX_WALK_FRAMES:,}")
         key = (params, float(fps), id(body))
         if key not in solved:
-            solved[key] = solve(body, walk_targets(body, walk_points(params, fps)))
+            targets = walk_targets(body, walk_points(params, fps))
+            seen = ~np.isnan(targets).all(axis=(0, 2))  # the segments the walker places a point for
+            seen[0] = True  # and the root, which carries the walk
+            solved[key] = (solve(body, targets), tuple(int(i) for i in np.flatnonzero(seen)))
     except ValueError as exc:
         diags.error("E095", f"walk of `{figure}`: {exc}", head, "see docs/walk.md for each option's range")
         return None
-    solution = solved[key]
+    solution, drives = solved[key]  # type: ignore[misc]
     assert isinstance(solution, Solution)
     src.length_warnings(solution.warnings, f"walk of `{figure}`", head)
     angles = src.within_limits(solution.angles, body, f"walk of `{figure}`", head, start)
     if angles is None:
         return None
-    return Samples("walk", "walk", start, 1.0, angles, solution.root_at, where)
+    return Samples("walk", "walk", start, 1.0, angles, solution.root_at, where, Layer(drives))
 
 
 def keyword_span(path: str, part: Tree) -> Span:

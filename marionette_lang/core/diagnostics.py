@@ -36,6 +36,9 @@ class Diagnostic:
     message: str  # its first line is the header's; any further lines are details (see `render`)
     span: Span | None = None
     hint: str | None = None
+    # Notes at other places the diagnostic is about (a hidden source's hider), each a span and a line
+    # of text: shown after the carets with their own source line, and as LSP related information.
+    related: tuple[tuple[Span, str], ...] = ()
 
 
 @dataclass
@@ -54,8 +57,9 @@ class Diagnostics:
     def error(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
         self.add(Diagnostic("error", code, message, span, hint))
 
-    def warning(self, code: str, message: str, span: Span | None = None, hint: str | None = None) -> None:
-        self.add(Diagnostic("warning", code, message, span, hint))
+    def warning(self, code: str, message: str, span: Span | None = None, hint: str | None = None,
+                related: tuple[tuple[Span, str], ...] = ()) -> None:
+        self.add(Diagnostic("warning", code, message, span, hint, related))
 
     def add(self, diag: Diagnostic) -> None:
         if diag not in self._seen:  # a shared file seen twice must not repeat itself
@@ -126,21 +130,29 @@ def render(diag: Diagnostic, sources: dict[str, str], shown: int | None = None) 
         lines.append(head)
     else:
         lines.append(f"{span.path}:{span.line}:{span.col}: {head}")
-        text = sources.get(span.path)
-        if text is not None:
-            src_lines = _lines(text)
-            if 1 <= span.line <= len(src_lines):
-                src = src_lines[span.line - 1]  # expandtabs(1) maps a tab to one space: columns stay
-                width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1
-                col = span.col
-                if shown is not None:
-                    src, col, width = _window(src, col, width, shown)
-                src = src.expandtabs(1)
-                gutter = f"{span.line:>4} | "
-                lines.append(gutter + src)
-                lines.append(" " * (len(gutter) + col - 1) + "^" * max(1, width))
+        lines += _carets(span, sources, shown)
     lines.extend(f"  {detail}" for detail in details)
+    for where, note in diag.related:  # each note at its own place: `  note: path:line:col: text`, its carets
+        lines.append(f"  note: {where.path}:{where.line}:{where.col}: {note}")
+        lines += _carets(where, sources, shown)
     if diag.hint:
         lines.append(f"  hint: {diag.hint}")
     return "\n".join(lines)
 
+
+def _carets(span: Span, sources: dict[str, str], shown: int | None) -> list[str]:
+    """The span's source line (or `shown` characters of it around the caret) and a caret run."""
+    text = sources.get(span.path)
+    if text is None:
+        return []
+    src_lines = _lines(text)
+    if not 1 <= span.line <= len(src_lines):
+        return []
+    src = src_lines[span.line - 1]  # expandtabs(1) maps a tab to one space: columns stay
+    width = span.end_col - span.col if span.end_line == span.line else len(src) - span.col + 1
+    col = span.col
+    if shown is not None:
+        src, col, width = _window(src, col, width, shown)
+    src = src.expandtabs(1)
+    gutter = f"{span.line:>4} | "
+    return [gutter + src, " " * (len(gutter) + col - 1) + "^" * max(1, width)]

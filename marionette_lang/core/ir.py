@@ -94,6 +94,40 @@ class Track:
 
 
 @dataclass(frozen=True)
+class Layer:
+    """How a motion source lies over what is below it on its figure (issue 16; docs/motion.md, "Layers").
+
+    `segments` are the segments it drives (body indices, increasing; None: every segment), the root's
+    translation going with the root segment. Written after the source: `add` adds its rotations to
+    what is below instead of replacing them, `weight W` (0..1) mixes it in, `blend N` crossfades it
+    in over the N scene frames from its start.
+    """
+
+    segments: tuple[int, ...] | None = None
+    add: bool = False
+    weight: float = 1.0
+    blend: int = 0
+    span: Span | None = None  # the layer options as written; None when there are none
+
+    @property
+    def plain(self) -> bool:
+        """Replaces what is below at full weight from its first frame: the only kind before issue 16."""
+        return not self.add and self.weight == 1.0 and self.blend == 0
+
+    def describe(self) -> str:
+        """The options as written in the figure (`add weight 0.5 blend 10`), empty for a plain layer."""
+        words = ["add"] if self.add else []
+        if self.weight != 1.0:
+            words.append(f"weight {self.weight:g}")
+        if self.blend:
+            words.append(f"blend {self.blend}")
+        return " ".join(words)
+
+
+FULL = Layer()
+
+
+@dataclass(frozen=True)
 class Clip:
     """One `play`: a script's keys resolved for the figure, starting at a scene frame.
 
@@ -110,6 +144,7 @@ class Clip:
     interpolate: str = "linear"
     eases: tuple[str, ...] = ()  # one per key; empty means every interval is linear
     tracks: tuple[Track, ...] = ()
+    layer: Layer = FULL
 
     @property
     def name(self) -> str:
@@ -135,6 +170,7 @@ class Samples:
     angles: np.ndarray  # (N, S, 3) radians
     root_at: np.ndarray  # (N, 3) metres
     span: Span
+    layer: Layer = FULL
 
     @property
     def name(self) -> str:
@@ -182,7 +218,7 @@ class Figure:
     body: Body
     at: Vec3
     facing: float
-    clips: tuple[Motion, ...]  # ordered by start; each rules until the next one starts
+    clips: tuple[Motion, ...]  # ordered by start (then as written): layers, bottom first (docs/motion.md)
     span: Span
     styles: Styles = Styles()
 

@@ -64,6 +64,9 @@ def _one(diag: Diagnostic, path: Path, lines: list[str], diags: Diagnostics, cod
         where = to_range(span, lines_of(diags.sources.get(span.path, "")), codec)
         related = [types.DiagnosticRelatedInformation(types.Location(span_uri(span), where), diag.message)]
         span = None
+    for other, note in diag.related:  # a layer hidden by another: the hider's place, with its note
+        where = to_range(other, lines_of(diags.sources.get(other.path, "")), codec)
+        related = [*(related or []), types.DiagnosticRelatedInformation(types.Location(span_uri(other), where), note)]
     if diag.hint:
         message += f"\nhint: {HINTS.get(diag.hint, diag.hint)}"
     return types.Diagnostic(range=to_range(span, lines, codec), message=message, severity=SEVERITY[diag.severity],

@@ -108,7 +108,7 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
 
 
-def _nearest(angles: np.ndarray, ref: np.ndarray) -> np.ndarray:
+def nearest(angles: np.ndarray, ref: np.ndarray) -> np.ndarray:
     """The angles equal as a rotation to `angles` that lie nearest `ref`: of matrix_euler's two
     solutions (x, y, z) and (x + pi, pi - y, z + pi), each moved by whole turns toward `ref`."""
     other = angles + np.array([np.pi, 0.0, np.pi])
@@ -140,7 +140,7 @@ def slerp_angles(times: np.ndarray, angles: np.ndarray, t: np.ndarray) -> np.nda
     path = matrix_euler(quaternion_matrices(slerp(quats[:-1, None], quats[1:, None], grid)))
     refs = [angles[:-1]]
     for j in range(1, SLERP_GRID + 1):  # over grid steps, each vectorised over keys and segments
-        refs.append(_nearest(path[:, j], refs[-1]))
+        refs.append(nearest(path[:, j], refs[-1]))
     ref_path = np.stack(refs, axis=1)  # (K - 1, G + 1, S, 3)
     i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
     u = np.clip((t - times[i]) / (times[i + 1] - times[i]), 0.0, 1.0)
@@ -148,13 +148,19 @@ def slerp_angles(times: np.ndarray, angles: np.ndarray, t: np.ndarray) -> np.nda
     j = np.minimum(g.astype(np.int64), SLERP_GRID - 1)
     w = _column(g - j, 3)
     ref = ref_path[i, j] * (1.0 - w) + ref_path[i, j + 1] * w
-    out = _nearest(matrix_euler(quaternion_matrices(slerp(quats[i], quats[i + 1], _column(u, 3)))), ref)
+    out = nearest(matrix_euler(quaternion_matrices(slerp(quats[i], quats[i + 1], _column(u, 3)))), ref)
     out[u <= 0.0] = angles[i[u <= 0.0]]
     out[u >= 1.0] = angles[i[u >= 1.0] + 1]
     return out
 
 
 # -- limits -----------------------------------------------------------------------------------
+
+def fixed_axes(body: Body) -> np.ndarray:
+    """(S,) whether a segment has an axis its limits fix (lo == hi): such a joint cannot turn about
+    every axis, so slerp's shortest arc would leave its range; it is interpolated (and layered) per angle."""
+    return np.array([any(r is not None and r[0] == r[1] for r in s.limits) for s in body.segments], dtype=bool)
+
 
 def hold_limits(angles: np.ndarray, body: Body) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(F, S, 3) angles held to the body's limits and locks, as the compiler does for key poses.

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.core.ir import Body, Clip, Figure, Samples
-from marionette_lang.runtime.curves import bspline, ease_codes, hold_limits, slerp_angles, spline, warp
+from marionette_lang.core.ir import Clip, Figure, Motion, Samples
+from marionette_lang.runtime.curves import bspline, ease_codes, fixed_axes, hold_limits, slerp_angles, spline, warp
+from marionette_lang.runtime.layers import compose
 
 
 def key_arrays(clip: Clip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -34,36 +35,35 @@ def linear(key_frames: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndar
 
 
 def sample_figure(figure: Figure, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Scene frames (F,) -> (F, S, 3) segment angles and (F, 3) root translations."""
+    """Scene frames (F,) -> (F, S, 3) segment angles and (F, 3) root translations: the figure's
+    sources layered (runtime.layers), held to the body's limits where layers mix."""
+    angles, roots = layered(figure, frames)
+    if all(c.layer.plain for c in figure.clips):
+        return angles, roots  # each segment is one source's, already within the limits
+    return hold_limits(angles, figure.body)[0], roots
+
+
+def layered(figure: Figure, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The figure's sources at scene frames, layered, before mixed frames are held to the limits
+    (the compiler checks exactly these); a figure without sources holds its rest pose."""
     body = figure.body
     if not figure.clips:
         angles = np.array([s.rest for s in body.segments], dtype=np.float64)
         return (np.broadcast_to(angles, (len(frames), *angles.shape)).copy(),
                 np.broadcast_to(np.asarray(body.root_at, dtype=np.float64), (len(frames), 3)).copy())
-    angles = np.empty((len(frames), len(body.segments), 3))
-    roots = np.empty((len(frames), 3))
-    starts = np.array([c.start for c in figure.clips])
-    owner = np.clip(np.searchsorted(starts, frames, side="right") - 1, 0, len(figure.clips) - 1)
-    for n, clip in enumerate(figure.clips):
-        mask = owner == n
-        if not mask.any():
-            continue
-        t = (frames[mask] - clip.start) * clip.rate
+    per_angle = fixed_axes(body)
+
+    def sample(clip: Motion, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = (at - clip.start) * clip.rate
         if isinstance(clip, Samples):
-            angles[mask], roots[mask] = sample_samples(clip, t)
-            continue
-        clip_angles, roots[mask] = sample_clip(clip, t, fixed_axes(body))
-        angles[mask] = hold_limits(clip_angles, body)[0]
-    return angles, roots
+            return sample_samples(clip, t)
+        clip_angles, roots = sample_clip(clip, t, per_angle)
+        return hold_limits(clip_angles, body)[0], roots
+
+    return compose(figure, frames, sample)
 
 
 CURVES = {"linear": linear, "spline": spline, "bspline": bspline, "slerp": linear}
-
-
-def fixed_axes(body: Body) -> np.ndarray:
-    """(S,) whether a segment has an axis its limits fix (lo == hi): such a joint cannot turn about
-    every axis, so slerp's shortest arc would leave its range; it is interpolated per angle."""
-    return np.array([any(r is not None and r[0] == r[1] for r in s.limits) for s in body.segments], dtype=bool)
 
 
 def sample_clip(clip: Clip, t: np.ndarray, per_angle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -41,6 +41,17 @@ def euler_quaternions(angles: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z, w], axis=-1)
 
 
+def quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 4) x (..., 4) -> (..., 4): the Hamilton product a b of quaternions (x, y, z, w), the
+    rotation that turns by b, then by a (with column vectors, its matrix is M(a) M(b))."""
+    ax, ay, az, aw = (a[..., i] for i in range(4))
+    bx, by, bz, bw = (b[..., i] for i in range(4))
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
 def continuous(quats: np.ndarray) -> np.ndarray:
     """Flip signs along axis 0 (frames) so consecutive quaternions lie in one hemisphere.
 
