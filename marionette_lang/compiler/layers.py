@@ -119,31 +119,36 @@ def check_limits(diags: Diagnostics, clamp: bool, scene: str, figure: Figure, fi
     if all(c.layer.plain for c in figure.clips):
         return  # each segment is one source's, and each source has been checked
     body = figure.body
+    found: tuple[int, int, int, float, float] | None = None  # frame, segment, axis (-1: lock), value, cond
+    count = 0
     for a in range(first, last + 1, CHUNK):
         frames = np.arange(a, min(last, a + CHUNK - 1) + 1, dtype=np.float64)
         angles = layered(figure, frames)[0]  # before the runtime holds them
         _, outside, broken = hold_limits(angles, body)
-        if not outside.any() and not broken.any():
-            continue
-        f, s = (int(v) for v in (np.argwhere(outside.any(axis=2) | broken)[0]))
-        seg = body.segments[s]
-        ax = int(np.argmax(outside[f, s])) if outside[f, s].any() else -1
-        if ax >= 0:
-            lo, hi = seg.limits[ax] or (0.0, 0.0)
-            detail = (f"`{seg.name}` {AXES[ax]} is {np.degrees(angles[f, s, ax]):.6g}deg, outside its limit "
-                      f"{np.degrees(lo):g}deg..{np.degrees(hi):g}deg")
-        else:
-            lock = seg.lock
-            assert lock is not None
-            detail = f"`{seg.name}` breaks its lock ({AXES[lock.axis]} is held at 0deg unless " \
-                     f"{AXES[lock.cond_axis]} > {np.degrees(lock.threshold):g}deg)"
-        count = int((outside.any(axis=2) | broken).any(axis=1).sum())
-        message = f"figure `{figure.name}`'s layers take {detail} at frame {int(frames[f])} of scene `{scene}`"
-        where = next((c.layer.span for c in reversed(figure.clips) if not c.layer.plain), None) or figure.span
-        if clamp:
-            diags.warning("W163", message + f"; held at the limit on {count} frames from there", where)
-        else:
-            diags.error("E163", message, where, "pass --clamp to hold layered frames at the limits with a warning, "
-                        "or lower the `add` layer's angles or its weight")
+        bad = outside.any(axis=2) | broken
+        count += int(bad.any(axis=1).sum())
+        if found is None and bad.any():
+            f, s = (int(v) for v in np.argwhere(bad)[0])
+            ax = int(np.argmax(outside[f, s])) if outside[f, s].any() else -1
+            found = (int(frames[f]), s, ax, float(angles[f, s, ax]), 0.0)
+    if found is None:
         return
+    frame, s, ax, value, _ = found
+    seg = body.segments[s]
+    if ax >= 0:
+        lo, hi = seg.limits[ax] or (0.0, 0.0)
+        detail = (f"take `{seg.name}` {AXES[ax]} to {np.degrees(value):.6g}deg at frame {frame} of scene "
+                  f"`{scene}`, outside its limit {np.degrees(lo):g}deg..{np.degrees(hi):g}deg")
+    else:
+        lock = seg.lock
+        assert lock is not None
+        detail = (f"break the lock of `{seg.name}` at frame {frame} of scene `{scene}`: {AXES[lock.axis]} is "
+                  f"held at 0deg unless {AXES[lock.cond_axis]} > {np.degrees(lock.threshold):g}deg")
+    message = f"the layers of figure `{figure.name}` {detail}"
+    where = next((c.layer.span for c in reversed(figure.clips) if not c.layer.plain), None) or figure.span
+    if clamp:
+        diags.warning("W163", message + f"; held at the limits on {count} frame{'s' * (count != 1)}", where)
+    else:
+        diags.error("E163", message, where, "pass --clamp to hold layered frames at the limits with a warning, "
+                    "or lower the `add` layer's angles or its weight")
 

@@ -224,6 +224,8 @@ class Scripts:
                 continue  # a key outside its limit has been reported (E040): its curve would only repeat that
             shown = driven(clip.layer, len(figure.body.segments))
             until = hidden[n][shown].max(initial=-np.inf)  # the first frame no segment of it shows
+            if until == -np.inf:
+                continue  # it drives nothing (W161): its frames are the rest pose
             lo = first if starts[n] == -np.inf else max(first, clip.start)
             hi = last if until == np.inf else min(last, int(until) - 1)
             lo, hi = max(lo, clip.start - 1), min(hi, clip.start + math.ceil(clip.length / clip.rate) + 1)

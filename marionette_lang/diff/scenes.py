@@ -1,8 +1,9 @@
 """Scenes and trackers compared: frames, fps, figures (body, placement, motion sources, styles),
 cameras; a tracker's class, rig, rate, filter, LED groups and derived points.
 
-What a figure plays is compared by its description (`play wave from 0`); what the script
-itself does is the script's lines. A walk or take whose samples changed while its
+What a figure plays is compared by its description (`play wave from 0`), and a source found in
+both versions by how it is layered (`add`, `weight`, `blend`); what the script itself does is
+the script's lines. A walk or take whose samples changed while its
 description did not (a walk option, a re-recorded take) is one line.
 """
 
@@ -52,27 +53,47 @@ def _figure(a: Figure, b: Figure) -> list[str]:
     return lines + _motion(a.clips, b.clips) + _styles(a.styles, b.styles)
 
 
-def describe(source: Motion) -> str:
-    """A motion source as it is written in the figure."""
+def describe(source: Motion, layer: bool = True) -> str:
+    """A motion source as it is written in the figure, with its layer options unless `layer` is False."""
     if isinstance(source, Clip):
-        return f"play {source.script} from {source.start}"
-    if source.source == "walk":
-        return f"walk from {source.start}"
-    return f'take "{source.label}" from {source.start}'
+        text = f"play {source.script} from {source.start}"
+    elif source.source == "walk":
+        text = f"walk from {source.start}"
+    else:
+        text = f'take "{source.label}" from {source.start}'
+    options = source.layer.describe() if layer else ""
+    return f"{text} {options}" if options else text
 
 
 def _motion(old: tuple[Motion, ...], new: tuple[Motion, ...]) -> list[str]:
+    """Sources are matched by what they play and when (`play fix from 0`); a matched source whose
+    layer changed says how (`add`, `weight`, `blend`), as does one whose samples changed."""
     lines: list[str] = []
-    da, db = [describe(c) for c in old], [describe(c) for c in new]
+    da, db = [describe(c, False) for c in old], [describe(c, False) for c in new]
     for op, i1, i2, j1, j2 in SequenceMatcher(None, da, db, autojunk=False).get_opcodes():
         if op == "equal":
-            lines += [f"{da[i]}: samples changed" for i, j in zip(range(i1, i2), range(j1, j2), strict=True)
-                      if not _same_samples(old[i], new[j])]
+            for i, j in zip(range(i1, i2), range(j1, j2), strict=True):
+                lines += [f"{da[i]}: {text}" for text in layer_changes(old[i], new[j])]
+                if not _same_samples(old[i], new[j]):
+                    lines.append(f"{da[i]}: samples changed")
         elif op == "replace" and i2 - i1 == j2 - j1:
-            lines += [f"motion {arrow(da[i], db[j])}" for i, j in zip(range(i1, i2), range(j1, j2), strict=True)]
+            lines += [f"motion {arrow(describe(old[i]), describe(new[j]))}"
+                      for i, j in zip(range(i1, i2), range(j1, j2), strict=True)]
         else:
-            lines += [f"motion removed: {da[i]}" for i in range(i1, i2)]
-            lines += [f"motion added: {db[j]}" for j in range(j1, j2)]
+            lines += [f"motion removed: {describe(old[i])}" for i in range(i1, i2)]
+            lines += [f"motion added: {describe(new[j])}" for j in range(j1, j2)]
+    return lines
+
+
+def layer_changes(a: Motion, b: Motion) -> list[str]:
+    """How one source's layering changed: `add` on or off, its weight, its blend."""
+    la, lb = a.layer, b.layer
+    mode = {False: "replace", True: "add"}
+    lines = [f"layer {arrow(mode[la.add], mode[lb.add])}"] if la.add != lb.add else []
+    if la.weight != lb.weight:
+        lines.append(f"weight {arrow(num(la.weight), num(lb.weight))}")
+    if la.blend != lb.blend:
+        lines.append(f"blend {arrow(str(la.blend), str(lb.blend))}")
     return lines
 
 

@@ -10,6 +10,7 @@ from marionette_lang.compiler.declarations import Decl
 from marionette_lang.compiler.source import STD_DIR, display
 from marionette_lang.compiler.syntax import child, subtrees, tokens
 from marionette_lang.core.ir import AXES, Segment
+from marionette_lang.lsp.layers import layer_hover
 from marionette_lang.lsp.positions import shown_file
 from marionette_lang.lsp.symbols import Index, Ref, is_rest
 
@@ -35,13 +36,16 @@ def hover(index: Index, ref: Ref) -> str | None:
         return f"**file** `{place(display(ref.file))}`" if ref.file is not None else None
     if is_rest(ref):
         return "**pose** `rest`: the built-in rest pose (every segment at its `rest` angles)"
+    layer = layer_hover(index, ref)  # a figure's source: how it lies over what is below
+    if ref.kind == "layer":
+        return layer
     decl = index.decl(ref.kind, ref.name)
     if decl is None:
-        return None
+        return layer
     head = _head_line(index, decl)
     about = _about(index, decl)
     where = f"{place(decl.span.path)}, line {decl.span.line}"
-    return "\n\n".join(p for p in (f"```marionette\n{head}\n```" if head else "", about, where) if p)
+    return "\n\n".join(p for p in (f"```marionette\n{head}\n```" if head else "", about, layer, where) if p)
 
 
 def _segment(index: Index, ref: Ref) -> str | None:

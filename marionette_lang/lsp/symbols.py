@@ -21,7 +21,8 @@ from marionette_lang.core.diagnostics import Span
 from marionette_lang.core.ir import Body, Segment
 from marionette_lang.grammar import ParsedFile
 
-NAMED = ("NAME", "QNAME", "STRING")  # the tokens a lookup may land on
+NAMED = ("NAME", "QNAME", "STRING", "ADD")  # the tokens a lookup may land on
+SOURCES = ("play", "take", "walk")  # a figure's motion sources: layers (issue 16)
 # The node a reference sits in -> the kind of thing it names (a `base` depends on the node around it).
 REFERENCES = {"target": "body", "play": "script", "via": "tracker"}
 USES = ("use", "module", "alias")  # a `use` line's path, module name or alias: the file it brings in
@@ -34,8 +35,9 @@ class Ref:
     kind: str
     name: str
     span: Span
-    owner: str | None = None  # a segment's class or species
+    owner: str | None = None  # a segment's class or species; a layer's figure's body
     file: Path | None = None  # the file a `use` brings in
+    source: Tree | None = None  # the `play`, `take` or `walk` a script name, take file or `add` is part of
 
 
 class Index:
@@ -104,6 +106,10 @@ class Index:
         if data in USES:
             use = parent if data == "use" else chain[-2]
             return Ref("file", name, where, file=_use_target(use, self.path))
+        if data in SOURCES or (data == "layer_add" and chain[-2].data in SOURCES):
+            source = parent if data in SOURCES else chain[-2]
+            kind = "script" if data == "play" else "layer"
+            return Ref(kind, name, where, owner=_figure_body(chain), source=source)
         if data in REFERENCES:
             return Ref(REFERENCES[data], name, where)
         if data == "key" and first:
@@ -121,6 +127,13 @@ class Index:
             return self.pose_target(str(tokens(top)[0]))
         target = child(top, "target")
         return str(tokens(target)[0]) if target is not None else None
+
+
+def _figure_body(chain: list[Tree]) -> str | None:
+    """The class or species of the figure a source is written in."""
+    figure = next((t for t in reversed(chain) if t.data == "figure"), None)
+    base = child(figure, "base") if figure is not None else None
+    return str(tokens(base)[0]) if base is not None else None
 
 
 def _find(tree: Tree, line: int, col: int, chain: list[Tree]) -> tuple[Token, list[Tree]] | None:
