@@ -37,6 +37,8 @@ def test_fixture_pairs(name: str, capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_the_pairs_cover_the_brief() -> None:
     assert {"segment_change", "pose_change", "keys", "scene_change", "no_change", "species_change"} <= set(PAIRS)
+    layers = (FIXTURES / "layers" / "expected.txt").read_text()  # issue 16: a changed add, weight, blend
+    assert all(word in layers for word in (": layer replace -> add", ": weight ", ": blend "))
     keys = (FIXTURES / "keys" / "expected.txt").read_text()
     assert all(word in keys for word in (" inserted: ", " removed: ", " retimed: frame ", " ease ", "interpolate "))
 

@@ -457,3 +457,47 @@ def test_hover_and_definition_answer_from_the_last_version_that_parsed(server: t
     assert location["uri"] == doc and location["range"]["start"]["line"] == position(typing, "script wave")[0]
     line, char = position(typing, "rest then 10 ]")  # the line being edited: no stale answer
     assert client.at("textDocument/hover", doc, line, char) is None
+
+
+LAYERED = """class arm {
+  segment upper parent root length 30cm
+  segment lower parent upper length 25cm
+}
+pose bend for arm { lower y 40deg }
+pose reach for arm { upper x 30deg; lower y 10deg }
+script fix for arm { key bend }
+script reach for arm { key reach }
+scene s {
+  frames 0..10
+  figure a : arm {
+    play fix from 0
+    play reach from 0
+  }
+  figure b : arm { play reach from 0; play fix from 0 add weight 0.5 blend 4 }
+}
+"""
+
+
+def test_layers_hover_and_the_hidden_source_warning(server: tuple[Client, dict[str, Any]], tmp_path: Path) -> None:
+    """Issue 16: hover on a play shows its layer; W160 is at the hidden source, related to the hider."""
+    client, _ = server
+    doc = client.open(tmp_path / "layers.mar", LAYERED)
+    [diag] = client.diagnostics(doc, 1)
+    line, char = position(LAYERED, "play fix from 0")
+    assert diag["code"] == "W160" and diag["severity"] == 2
+    assert diag["range"]["start"] == {"line": line, "character": char}
+    [related] = diag["relatedInformation"]
+    line, char = position(LAYERED, "play reach from 0")
+    assert related["location"]["range"]["start"] == {"line": line, "character": char}
+    assert related["location"]["uri"] == doc and "script `reach` hides it here" in related["message"]
+    line, char = position(LAYERED, "fix", 2)  # figure b's `play fix`
+    text = client.at("textDocument/hover", doc, line, char)["contents"]["value"]
+    assert "**script** `fix` for `arm`" in text
+    assert "**layer** drives `lower`" in text and "`add`" in text and "weight 0.5" in text
+    assert "blend 4 frames" in text
+    line, char = position(LAYERED, "add weight")
+    text = client.at("textDocument/hover", doc, line, char + 1)["contents"]["value"]
+    assert text.startswith("**layer** drives `lower`")
+    line, char = position(LAYERED, "reach", 3)  # figure a's `play reach`: replaces
+    text = client.at("textDocument/hover", doc, line, char)["contents"]["value"]
+    assert "**layer** drives `upper`, `lower` · replaces what is below" in text

@@ -95,16 +95,21 @@ def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, las
             continue  # it starts after the scene's frames: nothing hides it
         if hidden[i][mask].max() > shown_from:
             continue
-        worst = int(np.argmax(np.where(mask, hidden[i], -np.inf)))  # the segment hidden last
-        hider = _hider(figure, i, worst, hidden[i][worst])
+        hiders: list[Motion] = []  # for each segment, the source that hides it first; each named once
+        for k in np.flatnonzero(mask):
+            hider = _hider(figure, i, int(k), hidden[i][k])
+            if all(h is not hider for h in hiders):
+                hiders.append(hider)
+        names = " and ".join(h.name for h in hiders)
+        verb = "drives" if len(hiders) == 1 else "drive"
         diags.warning("W160", f"{clip.name} is wholly hidden on figure `{figure.name}` in scene `{scene}`: "
-                      f"{hider.name} drives every segment it drives from its first frame on",
-                      _written(clip), "give the later source `add` or a `weight` below 1, start it later, or "
-                      "remove the hidden one", related=((_written(hider), f"{hider.name} hides it here"),))
+                      f"{names} {verb} every segment it drives from its first frame on",
+                      _written(clip), "give a later source `add` or a `weight` below 1, start it later, or "
+                      "remove the hidden one", related=tuple((_written(h), f"{h.name} hides it here") for h in hiders))
 
 
 def _hider(figure: Figure, i: int, segment: int, frame: float) -> Motion:
-    """The source above source i that wholly covers `segment` from `frame` on."""
+    """The first source above source i that wholly covers `segment` from `frame` on."""
     clips = figure.clips
     starts = active_from(clips)
     for j in range(i + 1, len(clips)):

@@ -109,7 +109,8 @@ class Index:
         if data in SOURCES or (data == "layer_add" and chain[-2].data in SOURCES):
             source = parent if data in SOURCES else chain[-2]
             kind = "script" if data == "play" else "layer"
-            return Ref(kind, name, where, owner=_figure_body(chain), source=source)
+            named = tokens(source)  # on `add`, the layer is its source's: the script's name or the take's file
+            return Ref(kind, str(named[0]) if named else name, where, owner=_figure_body(chain), source=source)
         if data in REFERENCES:
             return Ref(REFERENCES[data], name, where)
         if data == "key" and first:

@@ -107,8 +107,9 @@ def compose(figure: Figure, frames: np.ndarray, sample: Sampler) -> tuple[np.nda
     starts, hidden = active_from(figure.clips), covers(figure)
     for i, clip in enumerate(figure.clips):
         mask = driven(clip.layer, count)
+        moves_root = bool(mask[0])  # the root's translation goes with the root segment
         if i == 0 and clip.layer.plain:
-            mask[:] = True
+            mask[:] = True  # the segments it does not drive are at rest in it
         until = hidden[i][mask].max(initial=-np.inf)
         rows = np.flatnonzero((frames >= starts[i]) & (frames < until))
         if not len(rows):
@@ -118,12 +119,12 @@ def compose(figure: Figure, frames: np.ndarray, sample: Sampler) -> tuple[np.nda
         cols = np.flatnonzero(mask)
         if clip.layer.plain:
             angles[np.ix_(rows, cols)] = a[:, cols]
-            if mask[0]:
+            if moves_root:
                 roots[rows] = r
             continue
         angles[np.ix_(rows, cols)] = mix(angles[np.ix_(rows, cols)], a[:, cols], rest[cols], u, clip.layer.add,
                                          free[cols])
-        if mask[0]:
+        if moves_root:
             w = u[:, None]
             roots[rows] += w * (r - (rest_at if clip.layer.add else roots[rows]))
     return angles, roots
