@@ -27,7 +27,7 @@ from marionette_lang.compiler.scripts import DEFAULT_FPS
 from marionette_lang.compiler.source import load
 from marionette_lang.compiler.table import Table
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import AXES, Body, Camera, Clip, CloudStyle, Figure, PoseValues, Scene, StickStyle
+from marionette_lang.core.ir import AXES, Body, Camera, Clip, CloudStyle, Figure, Layer, PoseValues, Scene, StickStyle
 
 FIXTURES = Path(__file__).parent / "fixtures"
 STAGES = ("bodies", "poses", "scripts", "scenes")
@@ -72,6 +72,8 @@ class Dump:
         self.add("diagnostics:" if diags.items else "diagnostics: none")
         for d in diags.items:
             self.add(f"  {self.at(d.span)} {d.severity}[{d.code}]: {d.message}")
+            for where, note in d.related:
+                self.add(f"    note: {self.at(where)} {note}")
             if d.hint:
                 self.add(f"    hint: {d.hint}")
 
@@ -145,6 +147,14 @@ class Dump:
             else:
                 self.add(f"    {c.name} from {c.start}: {len(c.angles)} samples, rate {_num(c.rate)}  "
                          f"{self.at(c.span)}")
+            self.layer(c.layer, body)
+
+    def layer(self, layer: Layer, body: Body) -> None:
+        """What a source drives and how it is mixed (issue 16)."""
+        names = body.names if layer.segments is None else [body.names[i] for i in layer.segments]
+        parts = [f"drives {', '.join(names) or 'nothing'}"]
+        parts += ["add" if layer.add else "replace", f"weight {_num(layer.weight)}", f"blend {layer.blend}"]
+        self.add("      layer: " + "; ".join(parts) + (f"  {self.at(layer.span)}" if layer.span else ""))
 
     def camera(self, c: Camera) -> None:
         self.add(f"  camera {c.name}: eye {vec(c.eye)}, target {vec(c.target)}, near {metres(c.near)}, "
