@@ -183,5 +183,7 @@ def relabel(diags: Diagnostics, sides: list[Side]) -> Diagnostics:
     out = Diagnostics(sources={name(k): v for k, v in diags.sources.items()})
     for d in diags.items:
         span = replace(d.span, path=name(d.span.path)) if d.span is not None else None
-        out.add(replace(d, message=name(d.message), span=span, hint=name(d.hint) if d.hint else None))
+        related = tuple((replace(where, path=name(where.path)), note) for where, note in d.related)
+        out.add(replace(d, message=name(d.message), span=span, hint=name(d.hint) if d.hint else None,
+                        related=related))
     return out

@@ -36,7 +36,7 @@ def layer_hover(index: Index, ref: Ref) -> str | None:
 
 def _drives(index: Index, ref: Ref, source: Tree) -> str:
     if source.data == "walk":
-        return "drives the segments the walker places (the legs, pelvis, spine and arms) and the root"
+        return "drives the segments the walker places (all but the hands and feet) and the root"
     if source.data == "take":
         via = child(source, "via")
         return ("drives the segments its tracker binds and the root" if via is not None
