@@ -71,13 +71,9 @@ def with_layer(diags: Diagnostics, path: str, part: Tree, source: Motion) -> Mot
     return replace(source, layer=replace(source.layer, add=add, weight=weight, blend=blend, span=where))
 
 
-def _written(source: Motion) -> Span:
-    return source.span
-
-
 def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, last: int) -> None:
     """W161 for a script that drives no segment; W160 for a source wholly hidden on the scene's
-    frames first..last, located at it, with a note at the source that hides it last."""
+    frames first..last, located at it, with a note at each source that hides it."""
     clips = figure.clips
     count = len(figure.body.segments)
     starts, hidden = active_from(clips), covers(figure)
@@ -86,7 +82,7 @@ def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, las
         if not mask.any():
             if isinstance(clip, Clip):
                 diags.warning("W161", f"script `{clip.script}` drives no segment of figure `{figure.name}`: its keys "
-                              "are `rest` and it has no tracks, so playing it changes nothing", _written(clip),
+                              "are `rest` and it has no tracks, so playing it changes nothing", clip.span,
                               "a script drives the segments its keys' poses and its tracks name; to take segments "
                               "back to rest, key a pose that names them")
             continue
@@ -104,8 +100,8 @@ def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, las
         verb = "drives" if len(hiders) == 1 else "drive"
         diags.warning("W160", f"{clip.name} is wholly hidden on figure `{figure.name}` in scene `{scene}`: "
                       f"{names} {verb} every segment it drives from its first frame on",
-                      _written(clip), "give a later source `add` or a `weight` below 1, start it later, or "
-                      "remove the hidden one", related=tuple((_written(h), f"{h.name} hides it here") for h in hiders))
+                      clip.span, "give a later source `add` or a `weight` below 1, start it later, or "
+                      "remove the hidden one", related=tuple((h.span, f"{h.name} hides it here") for h in hiders))
 
 
 def _hider(figure: Figure, i: int, segment: int, frame: float) -> Motion:
