@@ -77,8 +77,10 @@ def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, las
     clips = figure.clips
     count = len(figure.body.segments)
     starts, hidden = active_from(clips), covers(figure)
+    drives = np.array([driven(c.layer, count) for c in clips]).reshape(len(clips), count)
+    full = np.array([full_from(c, starts[j]) for j, c in enumerate(clips)])
     for i, clip in enumerate(clips):
-        mask = driven(clip.layer, count)
+        mask = drives[i]
         if not mask.any():
             if isinstance(clip, Clip):
                 diags.warning("W161", f"script `{clip.script}` drives no segment of figure `{figure.name}`: its keys "
@@ -87,31 +89,17 @@ def check_layers(diags: Diagnostics, scene: str, figure: Figure, first: int, las
                               "back to rest, key a pose that names them")
             continue
         shown_from = max(float(first), starts[i])
-        if shown_from > last:
-            continue  # it starts after the scene's frames: nothing hides it
-        if hidden[i][mask].max() > shown_from:
-            continue
-        hiders: list[Motion] = []  # for each segment, the source that hides it first; each named once
-        for k in np.flatnonzero(mask):
-            hider = _hider(figure, i, int(k), hidden[i][k])
-            if all(h is not hider for h in hiders):
-                hiders.append(hider)
+        if shown_from > last or hidden[i][mask].max() > shown_from:
+            continue  # it starts after the scene's frames (nothing hides it), or some segment of it shows
+        # For each segment it drives, the first source above it that covers it from where it is hidden.
+        above = drives[i + 1:] & (full[i + 1:, None] == hidden[i][None])
+        hiders = [clips[i + 1 + int(j)] for j in dict.fromkeys(np.argmax(above[:, mask], axis=0).tolist())]
         names = " and ".join(h.name for h in hiders)
         verb = "drives" if len(hiders) == 1 else "drive"
         diags.warning("W160", f"{clip.name} is wholly hidden on figure `{figure.name}` in scene `{scene}`: "
                       f"{names} {verb} every segment it drives from its first frame on",
                       clip.span, "give a later source `add` or a `weight` below 1, start it later, or "
                       "remove the hidden one", related=tuple((h.span, f"{h.name} hides it here") for h in hiders))
-
-
-def _hider(figure: Figure, i: int, segment: int, frame: float) -> Motion:
-    """The first source above source i that wholly covers `segment` from `frame` on."""
-    clips = figure.clips
-    starts = active_from(clips)
-    for j in range(i + 1, len(clips)):
-        if driven(clips[j].layer, len(figure.body.segments))[segment] and full_from(clips[j], starts[j]) == frame:
-            return clips[j]
-    return clips[-1]
 
 
 def check_limits(diags: Diagnostics, clamp: bool, scene: str, figure: Figure, first: int, last: int) -> None:
