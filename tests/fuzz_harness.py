@@ -4,7 +4,7 @@ Generators here turn a seed into inputs: mutated and crafted sources (.mar), `.n
 `.npy` members whose headers are written with numpy.lib.format, then lied in), `.mtake` takes (the
 record format of tracking/wire/mtake.py), rig.json calibrations, BVH and C3D files, and frames for
 the language server. Each input runs in a worker process (`python tests/fuzz_harness.py run KIND`)
-that caps its address space (RLIMIT_AS, 2 GB) and gives every input 10 s (an interval timer that
+that caps its address space (RLIMIT_AS, 2 GB) and gives every input 10 s of CPU (interval timers that
 raises a BaseException, which `cli.main`'s `except Exception` cannot swallow), calls
 `marionette_lang.cli.main([...])` in-process, and prints one JSON line per input. An input passes
 when it exits 0 or 1 (never 3, a traceback, a MemoryError or a hang), an exit 1 says where the
@@ -47,7 +47,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = ROOT / "tests" / "fixtures" / "fuzz"
 KINDS = ("source", "npz", "mtake", "rig", "bvh", "c3d", "trc", "lsp")
 MEMORY_LIMIT = 2 << 30  # bytes of address space per worker (and for the language server)
-TIME_LIMIT = 10.0  # seconds per input: more is a hang
+TIME_LIMIT = 10.0  # CPU seconds per input: more is a hang
+WALL_LIMIT = 60.0  # wall-clock seconds per input, for a hang that waits rather than spins
 LOCATED = re.compile(r"^(?P<path>.+?):(?P<line>\d+):(?P<col>\d+): error\[E\d{3}\]: \S", re.M)
 NAMED = re.compile(r"^(?:\S.*?: )?error(?:\[E\d{3}\])?: \S", re.M)  # the file is named, if not located
 
@@ -970,12 +971,16 @@ def run_case(case: Case, scratch: Path) -> dict[str, Any]:
     code: int | None = None
     outcome, detail = "ok", ""
     start = time.monotonic()
-    signal.setitimer(signal.ITIMER_REAL, TIME_LIMIT)
+    # CPU time (ITIMER_PROF) rather than the clock: on a shared 2-core machine a neighbour's load
+    # stretched a 3 s input past 10 s of wall time; a loop that spins still meets this limit, and
+    # one that blocks meets the wall-clock one.
+    signal.setitimer(signal.ITIMER_PROF, TIME_LIMIT)
+    signal.setitimer(signal.ITIMER_REAL, WALL_LIMIT)
     try:
         with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
             code = main(argv)
     except Hang:
-        outcome, detail = "hang", f"no answer in {TIME_LIMIT:g} s"
+        outcome, detail = "hang", f"no answer in {TIME_LIMIT:g} s of CPU ({time.monotonic() - start:.1f} s wall)"
     except MemoryError:
         outcome, detail = "memory", "MemoryError escaped"
     except RecursionError:
@@ -985,6 +990,7 @@ def run_case(case: Case, scratch: Path) -> dict[str, Any]:
     except BaseException as exc:  # anything escaping main is a bug to report
         outcome, detail = "traceback", "".join(traceback.format_exception_only(type(exc), exc)).strip()
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.setitimer(signal.ITIMER_REAL, 0)
     seconds = time.monotonic() - start
     text = err.getvalue()
@@ -1057,6 +1063,7 @@ def worker(kind: str, seeds: list[int], count: int, budget: float, keep: bool, r
     seconds have passed). With `keep`, a failing input is saved as a fixture."""
     limit_memory()
     signal.signal(signal.SIGALRM, _on_alarm)
+    signal.signal(signal.SIGPROF, _on_alarm)
     os.environ.setdefault("MARIONETTE_FUZZ", "1")
     deadline = time.monotonic() + budget if budget > 0 else None
     with tempfile.TemporaryDirectory(prefix=f"fuzz-{kind}-") as scratch:
