@@ -246,8 +246,10 @@ def unwritable_folder(tmp_path: Path) -> Path:
 
 
 @pytest.mark.parametrize(("out", "extra", "code", "words"), [
-    ("missing/f.####.png", (), "E061", "does not exist"),
     ("UNWRITABLE/f.####.png", (), "E061", "not writable"),
+    ("UNWRITABLE/new/f.####.png", (), "E061", "cannot be created"),
+    ("a_file/new/f.####.png", (), "E061", "is a file, not a folder"),
+    ("missing/f.####.png", ("--size", "0x120"), "E065", "must lie in 1..8192"),
     ("f.####.bmp", (), "E062", "unsupported image extension `.bmp`"),
     ("f.####", (), "E062", "unsupported image extension `(none)`"),
     ("f.png", (), "E063", "no `#` for the frame number, and 10 frames"),
@@ -270,6 +272,7 @@ def test_bad_arguments_exit_1_before_any_work(tmp_path: Path, capsys: pytest.Cap
                                               out: str, extra: tuple[str, ...], code: str, words: str) -> None:
     folder = tmp_path / "out"
     folder.mkdir()
+    (folder / "a_file").write_text("not a folder", encoding="utf-8")
     target = out.replace("UNWRITABLE", str(unwritable_folder(tmp_path)))
     target_path = Path(target) if target.startswith("/") else folder / target
     before = leftovers(target_path.parent) if target_path.parent.is_dir() else []
@@ -277,9 +280,23 @@ def test_bad_arguments_exit_1_before_any_work(tmp_path: Path, capsys: pytest.Cap
     err = capsys.readouterr().err
     assert f"error[{code}]" in err and words in err, err
     assert "wrote" not in err
-    assert leftovers(folder) == []
-    if target_path.parent.is_dir():
+    assert leftovers(folder) == ["a_file"]  # no folder made, no image written
+    if target_path.parent.is_dir() and target_path.parent != Path("/proc"):  # /proc changes as processes come and go
         assert leftovers(target_path.parent) == before
+
+
+def test_missing_output_folders_are_created_and_reported(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "renders" / "walk" / "f.####.png"
+    assert render_reach(target, "--frames", "0..1", size=(40, 30)) == 0
+    err = capsys.readouterr().err
+    assert f"created folder `{tmp_path / 'renders'}`" in err and f"created folder `{tmp_path / 'renders' / 'walk'}`" \
+        in err, err
+    assert leftovers(target.parent) == ["f.0000.png", "f.0001.png"]
+    assert render_reach(target, "--frames", "0", size=(40, 30)) == 0  # a second run: nothing to create
+    assert "created folder" not in capsys.readouterr().err
+    sheet = tmp_path / "sheets" / "s.png"
+    assert render_reach(sheet, "--sheet", "2", size=(40, 30)) == 0
+    assert leftovers(sheet.parent) == ["s.png"]
 
 
 def test_all_problems_are_reported_together(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

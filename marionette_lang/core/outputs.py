@@ -11,6 +11,7 @@ running. A live writer's file is never touched, whatever its age.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -193,3 +194,55 @@ def write_atomic(path: Path, write: Callable[[BinaryIO], None]) -> None:
 
 def write_text_atomic(path: Path, text: str) -> None:
     write_atomic(path, lambda handle: handle.write(text.encode("utf-8")))
+
+
+def folders_to_create(path: Path, shown: str, diags: Diagnostics) -> tuple[Path, ...] | None:
+    """The folders missing before `path` can be written, outermost first (empty when its folder
+    exists and takes a new file); None, with E061 in `diags` saying why, when they cannot be made:
+    a part of the way is a file, or the deepest existing folder takes no new folder (probed by
+    making and removing one). Nothing is created here: `create_folders` does that, after every check."""
+    folder = path.parent if str(path.parent) else Path(".")
+    missing: list[Path] = []
+    existing = folder
+    while not os.path.lexists(existing) and existing != existing.parent:
+        missing.append(existing)
+        existing = existing.parent
+    if not missing:
+        return () if writable_folder(path, shown, diags) else None
+    if not existing.is_dir():
+        diags.error("E061", f"cannot write `{shown}`: `{existing}` is a file, not a folder, so `{folder}` "
+                    "cannot be created", None, "remove the file or pick another folder")
+        return None
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=existing, prefix=".marionette-probe-"))
+    except OSError as exc:
+        diags.error("E061", f"cannot write `{shown}`: `{folder}` does not exist and cannot be created, since "
+                    f"`{existing}` is not writable ({exc.strerror or exc})", None,
+                    "create the folder first, or pick a folder you can write to")
+        return None
+    return tuple(reversed(missing))
+
+
+def create_folders(folders: Iterable[Path], shown: str, report: Callable[[str], None]) -> str | None:
+    """Make `folders` (outermost first, from `folders_to_create`), telling `report` of each one made;
+    None, or why one could not be made, the ones made so far removed again (nothing half-made stays)."""
+    made: list[Path] = []
+    for folder in folders:
+        try:
+            folder.mkdir()
+        except FileExistsError:
+            if folder.is_dir():
+                continue  # made meanwhile by another writer: fine
+            reason = f"`{folder}` is a file, not a folder"
+        except OSError as exc:
+            reason = f"`{folder}` cannot be created ({exc.strerror or exc})"
+        else:
+            made.append(folder)
+            continue
+        for done in reversed(made):
+            with contextlib.suppress(OSError):
+                done.rmdir()
+        return f"cannot write `{shown}`: {reason}"
+    for folder in made:
+        report(f"created folder `{folder}`")
+    return None

@@ -24,7 +24,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Scene
 from marionette_lang.core.names import did_you_mean
-from marionette_lang.core.outputs import writable_folder
+from marionette_lang.core.outputs import create_folders, folders_to_create
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
 MAX_SIZE = 8192  # --size: each side at most this many pixels
@@ -57,6 +57,7 @@ class Output:
     width: int
     head: str = ""
     tail: str = ""
+    folders: tuple[Path, ...] = ()  # missing folders of `path`, outermost first, made before the first image
 
     def for_frame(self, frame: int) -> Path:
         if self.width == 0:
@@ -126,7 +127,8 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
         diags.error("E063", f"`{text}`: a contact sheet is one image, so its name takes no `#`", None,
                     "for example -o out/sheet.png")
         ok = False
-    if not writable_folder(path, text, diags):
+    folders = folders_to_create(path, text, diags)
+    if folders is None:
         return None
     if not runs and path.is_dir():
         diags.error("E061", f"cannot write `{text}`: it is a folder", None, "name an image file inside it")
@@ -134,10 +136,10 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
     if not ok:
         return None
     if not runs:
-        return Output(path, 0)
+        return Output(path, 0, folders=folders)
     match = _HASHES.search(path.name)
     assert match is not None
-    return Output(path, len(match.group()), path.name[:match.start()], path.name[match.end():])
+    return Output(path, len(match.group()), path.name[:match.start()], path.name[match.end():], folders)
 
 
 def parse_frames(text: str | None, scene: Scene, diags: Diagnostics) -> tuple[int, int] | None:
@@ -239,8 +241,14 @@ def _progress(total: int, what: str):  # type: ignore[no-untyped-def]
 
 
 def execute(p: Plan) -> int:
-    """Render the plan's frames and write them; 0, or 1 when an image cannot be written."""
+    """Render the plan's frames and write them, making OUT's missing folders first (each one
+    reported on stderr); 0, or 1 when a folder cannot be made or an image cannot be written."""
     from marionette_lang.preview.images import write_image
+
+    failure = create_folders(p.output.folders, str(p.output.path), lambda line: print(line, file=sys.stderr))
+    if failure is not None:
+        print(f"error[E061]: {failure}", file=sys.stderr)
+        return Exit.INPUT_ERROR
     from marionette_lang.preview.view import BACKGROUND, SceneView, offscreen_plotter
 
     plotter = offscreen_plotter(p.width, p.height)
