@@ -147,8 +147,11 @@ class Dump:
                          f"{self.at(c.span)}")
 
     def camera(self, c: Camera) -> None:
+        framing = "".join(f", {what} {who}" for what, who in (("origin", c.origin), ("aim", c.aim),
+                                                               ("follow", c.follow)) if who is not None)
+        framing += ", frame all" if c.frame_all else ""
         self.add(f"  camera {c.name}: eye {vec(c.eye)}, target {vec(c.target)}, near {metres(c.near)}, "
-                 f"far {metres(c.far)}, size {metres(c.size)}  {self.at(c.span)}")
+                 f"far {metres(c.far)}, size {metres(c.size)}{framing}  {self.at(c.span)}")
 
 
 # -- the stages, run on their own ---------------------------------------------------------------------------

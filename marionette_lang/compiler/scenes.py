@@ -26,6 +26,7 @@ from marionette_lang.core.ir import Body, Camera, Clip, Figure, Motion, Recordin
 from marionette_lang.core.names import did_you_mean
 
 MIN_FPS, MAX_FPS = 0.001, 100_000.0
+FRAME_ALL_DIRECTION = (0.85, 0.45, 0.3)  # `frame all` alone: the automatic view's direction, from the motion
 MAX_FRAME = 10**12  # frame numbers beyond this are surely typos, and would lose float precision
 
 
@@ -103,6 +104,7 @@ class Scenes:
                 else:
                     frames = (a, b)
         styles = self.styles.read(path, [t for t in subtrees(tree) if t.data == "style"], Styles())
+        figure_names = [str(t.children[0]) for t in subtrees(tree) if t.data == "figure"]
         for item in subtrees(tree):
             if item.data not in ("figure", "camera"):
                 continue
@@ -120,7 +122,7 @@ class Scenes:
                 if fig is not None:
                     figures.append(fig)
             else:
-                cam = self._camera(path, item)
+                cam = self._camera(path, item, figure_names)
                 ok = ok and cam is not None
                 if cam is not None:
                     cameras.append(cam)
@@ -250,21 +252,35 @@ class Scenes:
             return None
         return self.scripts.clip(decl, body, start, fps, span(path, part))
 
-    def _camera(self, path: str, item: Tree) -> Camera | None:
+    def _camera(self, path: str, item: Tree, figures: list[str]) -> Camera | None:
+        """A camera; `figures` are the scene's figure names, which `around`, `look at` and `follow` may name."""
         name = str(item.children[0])
         spec = next((t for t in subtrees(item) if t.data in ("globe", "look_from")), None)
-        if spec is None:
+        fit = next((t for t in subtrees(item) if t.data == "frame_all"), None)
+        follows = [t for t in subtrees(item) if t.data == "follow"]
+        if spec is None and fit is None:
             self.diags.error("E055", f"camera `{name}` has no placement", span(path, item),
-                             "write `globe lon 30deg lat 15deg radius 4m` or `from X Y Z look at X Y Z`")
+                             "write `globe lon 30deg lat 15deg radius 4m`, `from X Y Z look at X Y Z` or `frame all`")
             return None
-        if spec.data == "look_from":
-            vec = [self._num(path, t, units.LENGTH) for t in spec.children]
+        origin = aim = None
+        if spec is None:
+            eye, target = FRAME_ALL_DIRECTION, (0.0, 0.0, 0.0)
+        elif spec.data == "look_from":
+            numbers = [t for t in spec.children if isinstance(t, Token)]
+            vec = [self._num(path, t, units.LENGTH) for t in numbers]
             if any(v is None for v in vec):
                 return None
-            eye, target = tuple(vec[:3]), tuple(vec[3:])
+            eye = tuple(vec[:3])
+            target = tuple(vec[3:]) if len(vec) == 6 else (0.0, 0.0, 0.0)
+            if len(vec) == 3:  # `look at FIGURE`
+                aim = self._subject(path, spec, name, figures)
+                if aim is None:
+                    return None
         else:
             parts: dict[str, float] = {}
             for part in subtrees(spec):
+                if part.data == "subject":
+                    continue
                 key, tok = part.children
                 kind = units.LENGTH if str(key) == "radius" else units.ANGLE
                 value = self._num(path, tok, kind)
@@ -278,12 +294,31 @@ class Scenes:
             lon, lat, r = parts.get("lon", 0.0), parts.get("lat", 0.0), parts["radius"]
             eye = (r * math.cos(lat) * math.cos(lon), r * math.cos(lat) * math.sin(lon), r * math.sin(lat))
             target = (0.0, 0.0, 0.0)
-        if math.dist(eye, target) < 1e-9:  # type: ignore[arg-type]
+            if any(t.data == "subject" for t in subtrees(spec)):
+                origin = aim = self._subject(path, spec, name, figures)
+                if aim is None:
+                    return None
+        if spec is not None and aim is None and math.dist(eye, target) < 1e-9:  # type: ignore[arg-type]
             self.diags.error("E055", f"camera `{name}` looks at its own position", span(path, spec))
             return None
+        follow = None
+        if follows:
+            if len(follows) > 1:
+                self.diags.error("E055", f"camera `{name}` follows more than one figure", span(path, follows[1]),
+                                 "keep one `follow`")
+                return None
+            follow = self._subject(path, follows[0], name, figures)
+            if follow is None:
+                return None
+        if fit is not None and (aim is not None or follow is not None):
+            self.diags.error("E055", f"camera `{name}` cannot both `frame all` and aim at or follow a figure",
+                             span(path, fit), "`frame all` fits the whole motion from a fixed place: drop it, "
+                             "or drop `around`, `look at FIGURE` and `follow`")
+            return None
+        extra = {"origin": origin, "aim": aim, "follow": follow, "frame_all": fit is not None}
         box = next((t for t in subtrees(item) if t.data == "viewbox"), None)
         if box is None:
-            return Camera(name, eye, target, span(path, item.children[0]))  # type: ignore[arg-type]
+            return Camera(name, eye, target, span(path, item.children[0]), **extra)  # type: ignore[arg-type]
         near, far, size = (self._num(path, t, units.LENGTH) for t in box.children)
         if near is None or far is None or size is None:
             return None
@@ -291,4 +326,17 @@ class Scenes:
             self.diags.error("E055", f"viewbox of camera `{name}` needs 0 < near < far and a positive size",
                              span(path, box), "the thesis's usual viewbox is `viewbox 1m 100m 2m`")
             return None
-        return Camera(name, eye, target, span(path, item.children[0]), near, far, size)  # type: ignore[arg-type]
+        return Camera(name, eye, target, span(path, item.children[0]), near, far, size,  # type: ignore[arg-type]
+                      **extra)
+
+    def _subject(self, path: str, part: Tree, camera: str, figures: list[str]) -> str | None:
+        """The figure a camera's `around`, `look at` or `follow` names (E056 when the scene has none such)."""
+        node = next((t for t in subtrees(part) if t.data == "subject"), part)
+        tok = tokens(node)[0]
+        name = str(tok)
+        if name not in figures:
+            self.diags.error("E056", f"camera `{camera}` names `{name}`, which is no figure of this scene",
+                             span(path, tok), did_you_mean(name, figures) or
+                             (f"figures: {', '.join(figures)}" if figures else "the scene has no figures"))
+            return None
+        return name

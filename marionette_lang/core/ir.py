@@ -200,6 +200,21 @@ class Camera:
     near: float = 0.1
     far: float = 100.0
     size: float = 0.0828  # a 45 degree vertical field of view at near = 0.1 m
+    # issue 17, cameras that frame their subject (runtime.camera evaluates them per frame):
+    origin: str | None = None  # `globe ... around F`: eye and target are offsets from F's root at the first frame
+    aim: str | None = None  # `around F`, `look at F`: the target is F's root at every frame
+    follow: str | None = None  # `follow F`: eye and target move with F's root from the first frame on
+    frame_all: bool = False  # `frame all`: the view's direction kept, moved to fit every figure's whole motion
+
+    @property
+    def moves(self) -> bool:
+        """Whether the camera's transform changes from frame to frame."""
+        return self.aim is not None or self.follow is not None
+
+    @property
+    def fixed(self) -> bool:
+        """Whether `eye` and `target` are the camera's own, with nothing to evaluate."""
+        return not self.moves and self.origin is None and not self.frame_all
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ import pyvista as pv
 
 from marionette_lang.core.ir import Camera, Figure, Scene
 from marionette_lang.preview.colour import linear_to_srgb, to_bytes
+from marionette_lang.runtime.camera import CameraPath, camera_path, figures_motion, fit_view, vertical_fov
 from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skinning import pose_points, runs
 
@@ -29,6 +30,11 @@ TRACE_COLOUR = (0.35, 0.75, 1.0)
 TRACE_TICK_COLOUR = (0.75, 0.92, 1.0)
 TRACE_WIDTH = 1.0
 TRACE_TICK_SIZE = 3.0
+AUTO_DIRECTION = (0.85, 0.45, 0.3)  # the automatic view looks from this side (as `frame all` alone does)
+AUTO_FOV = 40.0
+GRID_STEP = 0.5
+GRID_MARGIN = 1.0  # the ground grid reaches this far beyond the motion's box
+GRID_EXTENT = 3.0  # and at least this far from the origin either way
 
 
 @dataclass
@@ -86,14 +92,28 @@ def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
     return FigureView(figure, style, posed, world, local, owner, mesh)
 
 
-def ground_grid(extent: float = 3.0, step: float = 0.5) -> pv.PolyData:
-    ticks = np.arange(-extent, extent + step / 2, step)
-    starts = [(t, -extent, 0.0) for t in ticks] + [(-extent, t, 0.0) for t in ticks]
-    ends = [(t, extent, 0.0) for t in ticks] + [(extent, t, 0.0) for t in ticks]
+def ground_grid(extent: float = 3.0, step: float = 0.5,
+                lo: tuple[float, float] | None = None, hi: tuple[float, float] | None = None) -> pv.PolyData:
+    """Lines every `step` on the floor z = 0 over x and y in lo..hi (default -extent..extent)."""
+    x0, y0 = lo if lo is not None else (-extent, -extent)
+    x1, y1 = hi if hi is not None else (extent, extent)
+    xs = np.arange(x0, x1 + step / 2, step)
+    ys = np.arange(y0, y1 + step / 2, step)
+    starts = [(x, y0, 0.0) for x in xs] + [(x0, y, 0.0) for y in ys]
+    ends = [(x, y1, 0.0) for x in xs] + [(x1, y, 0.0) for y in ys]
     points = np.array(starts + ends)
     n = len(starts)
     lines = np.column_stack([np.full(n, 2), np.arange(n), np.arange(n) + n]).ravel()
     return pv.PolyData(points, lines=lines)
+
+
+def grid_bounds(lo: np.ndarray, hi: np.ndarray, step: float = GRID_STEP, margin: float = GRID_MARGIN,
+                extent: float = GRID_EXTENT) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The floor grid's corners: the motion's box on the floor, `margin` wider on every side, on
+    whole `step`s, and never smaller than -extent..extent (the grid a figure at the origin stands on)."""
+    low = np.minimum(np.floor((lo[:2] - margin) / step) * step, -extent)
+    high = np.maximum(np.ceil((hi[:2] + margin) / step) * step, extent)
+    return (float(low[0]), float(low[1])), (float(high[0]), float(high[1]))
 
 
 class SceneView:
@@ -108,8 +128,16 @@ class SceneView:
         self.frame = scene.start
         self._labels: object | None = None
         self.trace_frames: np.ndarray | None = None
+        self.roots, self.motion = figures_motion([v.figure for v in self.figures], [v.world for v in self.figures])
+        width, height = plotter.window_size
+        self.aspect = width / height if height else 4.0 / 3.0
+        self.path: CameraPath | None = None if self.camera is None else \
+            camera_path(self.camera, len(self.frames), self.roots, self.motion, self.aspect)
+        self.camera_moves = self.camera is not None and self.camera.moves  # re-aimed at every `show`
         plotter.set_background(BACKGROUND)
-        plotter.add_mesh(ground_grid(), color=GRID_COLOUR, line_width=1, name="ground", pickable=False)
+        low, high = grid_bounds(*self.motion)
+        plotter.add_mesh(ground_grid(lo=low, hi=high), color=GRID_COLOUR, line_width=1, name="ground",
+                         pickable=False)
         for view in self.figures:
             if view.mesh.n_points == 0:
                 continue
@@ -129,6 +157,8 @@ class SceneView:
         i = self.index(self.frame)
         for view in self.figures:
             view.pose_mesh(i)
+        if self.camera_moves:
+            self.apply_camera()
         if self._labels is not None:
             self.set_joint_labels(True)
 
@@ -170,6 +200,7 @@ class SceneView:
                               point_size=TRACE_TICK_SIZE, lighting=False, name="trace-ticks", pickable=False)
 
     def apply_camera(self) -> None:
+        """Put the plotter's camera where the scene camera is at the current frame."""
         eye, target, fov = self.camera_placement()
         cam = self.plotter.camera
         cam.position, cam.focal_point, cam.up = eye, target, (0.0, 0.0, 1.0)
@@ -180,21 +211,20 @@ class SceneView:
             self.plotter.reset_camera_clipping_range()
 
     def camera_placement(self) -> tuple[tuple[float, ...], tuple[float, ...], float]:
-        """Eye, target and vertical field of view (degrees) of the scene camera, or a default view."""
-        if self.camera is not None:
-            return self.camera.eye, self.camera.target, fov_degrees(self.camera)
-        joints = np.concatenate([v.world[:, :, :3, 3].reshape(-1, 3) for v in self.figures]) \
-            if self.figures else np.zeros((1, 3))
-        lo, hi = joints.min(0), joints.max(0)
-        centre = (lo + hi) / 2
-        radius = max(float(np.linalg.norm(hi - lo)) / 2, 1.0)
-        eye = centre + radius * 2.6 * np.array([0.85, 0.45, 0.3])
-        return tuple(eye.tolist()), tuple(centre.tolist()), 40.0
+        """Eye, target and vertical field of view (degrees) of the scene camera at the current
+        frame, or of the automatic view, which frames every figure over all its frames."""
+        if self.camera is not None and self.path is not None:
+            i = self.index(self.frame)
+            return (tuple(self.path.eyes[i].tolist()), tuple(self.path.targets[i].tolist()),
+                    fov_degrees(self.camera))
+        lo, hi = self.motion
+        eye, centre = fit_view(-np.array(AUTO_DIRECTION), lo, hi, math.radians(AUTO_FOV), self.aspect)
+        return tuple(eye.tolist()), tuple(centre.tolist()), AUTO_FOV
 
 
 def fov_degrees(camera: Camera) -> float:
     """The thesis's viewbox: SIZE is the window height at distance NEAR."""
-    return math.degrees(2.0 * math.atan(camera.size / 2.0 / camera.near))
+    return math.degrees(vertical_fov(camera))
 
 
 def offscreen_plotter(width: int, height: int) -> pv.Plotter:

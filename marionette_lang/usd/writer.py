@@ -96,9 +96,20 @@ def tenths_of_unit(mm: float) -> float:
     return mm / (1000.0 * METERS_PER_UNIT / 10.0)
 
 
-def _camera(parent: Sdf.PrimSpec, camera: Camera) -> None:
+def _camera(layer: Sdf.Layer, parent: Sdf.PrimSpec, camera: Camera, scene: Scene) -> None:
     prim = Sdf.PrimSpec(parent, camera.name, Sdf.SpecifierDef, "Camera")
-    _xform(prim, look_at(camera.eye, camera.target))
+    if camera.fixed:
+        _xform(prim, look_at(camera.eye, camera.target))
+    else:  # aimed at, following or framing figures (issue 17): evaluated over the scene's frames
+        from marionette_lang.runtime.camera import look_at_matrices, scene_camera_path
+
+        path = scene_camera_path(scene, camera, 4.0 / 3.0)  # the aspect of the apertures below
+        matrices = look_at_matrices(path.eyes, path.targets)
+        _xform(prim, matrices[0])
+        if camera.moves:  # an animated xformOp:transform, one sample a frame
+            op = prim.attributes["xformOp:transform"].path
+            times = np.arange(scene.start, scene.end + 1, dtype=np.float64).tolist()
+            _samples(layer, op, times, (gf_matrix(m) for m in matrices))
     attr(prim, "projection", Sdf.ValueTypeNames.Token, "perspective", uniform=True)
     # The thesis's viewbox: clipping at NEAR and FAR, a window SIZE high at distance NEAR. USD
     # gives the field of view as aperture / focal length; the aspect is the 4:3 of the renders.
@@ -132,7 +143,7 @@ def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake
                            figure_arr.bind_world, posed_transforms(figure, frames) if bake else None,
                            frames.tolist())
         for camera in scene.cameras:
-            _camera(top, camera)
+            _camera(layer, top, camera, scene)
 
 
 def scene_arrays(scene: Scene) -> list[FigureArrays]:
