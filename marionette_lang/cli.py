@@ -45,6 +45,7 @@ COMMANDS = {c.name: c for c in (
     Command("compile", "compile_", "write USD (.usda, .usdc, .usd)"),
     Command("render", "render", "offscreen frames through OpenImageIO"),
     Command("preview", "preview", "interactive PyVista window with a timeline"),
+    Command("plot", "plot", "a figure's joint angle curves over a scene's frames, as PNG or SVG"),
     Command("simulate", "simulate", "film a figure with the virtual rig and send the tracker protocol"),
     Command("record", "record", "record the tracker's stream from a serial port to a .mtake take"),
     Command("calibrate", "calibrate", "a recorded pass of the calibration grid to rig.json"),

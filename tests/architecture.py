@@ -50,7 +50,7 @@ FLOORS = Floors(
         "grammar": 1, "runtime": 1,
         "compiler": 2,
         "usd": 3, "interchange": 3, "format": 3, "highlight": 3, "scaffold": 3, "preview": 3, "diff": 3,
-        "lsp": 3, "tracking": 3, "report": 3,
+        "lsp": 3, "tracking": 3, "report": 3, "graphs": 3,
         "commands": 4,
         "cli": 5, "__main__": 5,
     },

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 from contextlib import ExitStack
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from marionette_lang.commands.options import allow_outside_root
@@ -29,7 +30,7 @@ HELP = "a semantic diff of two versions (files or REV:path from git)"
 # diff(1)'s statuses, not Exit's: 1 "they differ" is no input error, 2 "trouble" is any failure.
 SAME, DIFFERENT, TROUBLE = 0, 1, 2
 GIT_ARGS = (7, 9)  # path old-file old-hex old-mode new-file new-hex new-mode [new-path similarity]
-USAGE = ("marionette diff [--motion] [--clamp] [--allow-outside-root] OLD NEW\n"
+USAGE = ("marionette diff [--motion [--plot OUT]] [--clamp] [--allow-outside-root] OLD NEW\n"
          "       marionette diff --git [--allow-outside-root] PATH OLD-FILE OLD-HEX OLD-MODE NEW-FILE NEW-HEX NEW-MODE")
 
 
@@ -40,6 +41,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("sides", nargs="+", metavar="SIDE", help="OLD and NEW: a file or REV:path")
     parser.add_argument("--motion", action="store_true",
                         help="also report each joint's largest world-space deviation per scene and figure")
+    parser.add_argument("--plot", type=Path, metavar="OUT",
+                        help="with --motion: draw each joint's deviation over time to OUT (.png or .svg; "
+                             "the data beside it as OUT.csv)")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
     parser.add_argument("--git", action="store_true", help="be git's external diff driver (docs/diff.md)")
     allow_outside_root(parser)
@@ -55,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         return _git_driver(args)
     if n != 2:
         return _usage(f"diff takes OLD and NEW, not {n} argument{'s' * (n != 1)}")
+    if args.plot is not None and not args.motion:
+        return _usage("--plot draws the motion's deviation: give --motion too")
     with ExitStack() as stack:
         try:
             sides = [from_argument(arg, stack) for arg in args.sides]
@@ -66,9 +72,29 @@ def run(args: argparse.Namespace) -> int:
             pair.print()
             return TROUBLE
         lines = _lines(*pair, args.motion)
+        if args.plot is not None and not _plot(pair, args.plot):
+            return TROUBLE
     for line in lines:
         print(line)
     return DIFFERENT if lines else SAME
+
+
+def _plot(pair: tuple[Snapshot, Snapshot], out: Path) -> bool:
+    """`--plot OUT`: the deviation per joint over time (graphs.deviation); False after saying why not."""
+    from marionette_lang.core.outputs import writable_folder
+    from marionette_lang.graphs.deviation import write_deviation_plot
+    from marionette_lang.graphs.draw import FORMATS
+
+    diags = Diagnostics()
+    if out.suffix.lower() not in FORMATS:
+        diags.error("E077", f"cannot write `{out}`: a plot is .png or .svg, not `{out.suffix or '(none)'}`", None,
+                    "for example --plot deviation.png")
+    if not diags.has_errors and writable_folder(out, str(out), diags):
+        table = write_deviation_plot(pair[0].program.scenes, pair[1].program.scenes, out)
+        print(f"wrote {out} and {table}", file=sys.stderr)
+        return True
+    diags.print()
+    return False
 
 
 def _usage(message: str) -> int:
