@@ -27,7 +27,7 @@ from marionette_lang.compiler.scripts import DEFAULT_FPS
 from marionette_lang.compiler.source import load
 from marionette_lang.compiler.table import Table
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import AXES, Body, Camera, Clip, CloudStyle, Figure, PoseValues, Scene, StickStyle
+from marionette_lang.core.ir import AXES, Body, Camera, Clip, CloudStyle, Figure, Light, PoseValues, Scene, StickStyle
 
 FIXTURES = Path(__file__).parent / "fixtures"
 STAGES = ("bodies", "poses", "scripts", "scenes")
@@ -132,7 +132,8 @@ class Dump:
         self.add(f"  figure {f.name}: {body.name} ({kind}), at {vec(f.at)}, facing {degrees(f.facing)}  "
                  f"{self.at(f.span)}")
         styles = [f"default {f.styles.default}"]
-        for name, style, default in (("cloud", f.styles.cloud, CloudStyle()), ("stick", f.styles.stick, StickStyle())):
+        for name, style, default in (("cloud", f.styles.cloud, CloudStyle()), ("stick", f.styles.stick, StickStyle()),
+                                     ("light", f.styles.light, Light())):
             changed = [k if v is True else f"{k} {vec(v, _num) if isinstance(v, tuple) else _num(v)}"
                        for k, v in vars(style).items() if v != getattr(default, k)]
             if changed:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import replace
 from functools import partial
 
 from lark import Token, Tree
@@ -15,6 +16,7 @@ from lark import Token, Tree
 from marionette_lang.compiler import budget, units
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Decl, Table
+from marionette_lang.compiler.lights import read_lights
 from marionette_lang.compiler.motion import MotionSources
 from marionette_lang.compiler.poses import Poses
 from marionette_lang.compiler.scripts import DEFAULT_FPS, Scripts
@@ -104,6 +106,8 @@ class Scenes:
                 else:
                     frames = (a, b)
         styles = self.styles.read(path, [t for t in subtrees(tree) if t.data == "style"], Styles())
+        styles = replace(styles, light=read_lights(self.diags, path, [t for t in subtrees(tree) if t.data == "light"],
+                                                   styles.light))
         figure_names = [str(t.children[0]) for t in subtrees(tree) if t.data == "figure"]
         for item in subtrees(tree):
             if item.data not in ("figure", "camera"):
@@ -229,6 +233,8 @@ class Scenes:
             return None
         clips.sort(key=lambda c: c.start)
         own = self.styles.read(path, [t for t in subtrees(item) if t.data == "style"], styles)
+        own = replace(own, light=read_lights(self.diags, path, [t for t in subtrees(item) if t.data == "light"],
+                                             own.light))
         return Figure(name, body, at, facing, tuple(clips), span(path, item.children[0]), own)
 
     def _play(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Clip | None:

@@ -23,7 +23,7 @@ DEFAULT_MAX_POINTS = 5_000_000
 KINDS = ("cloud", "stick")
 VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ()}
 FLAGS = {"cloud": (), "stick": ("handless", "footless")}
-_HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
+HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
 
 
 def max_points_from_env() -> int:
@@ -33,7 +33,7 @@ def max_points_from_env() -> int:
 
 def srgb_to_linear(text: str) -> Vec3:
     """`"#rrggbb"` (sRGB, as colour pickers give it) -> linear RGB, which USD's displayColor is."""
-    match = _HEX.fullmatch(text)
+    match = HEX.fullmatch(text)
     assert match is not None
     out = []
     for i in range(3):
@@ -65,7 +65,7 @@ class StyleReader:
                     cloud = self._cloud_option(path, opt, cloud)
                 else:
                     stick = self._stick_option(path, opt, stick)
-        return Styles(cloud, stick, first or base.default)
+        return replace(base, cloud=cloud, stick=stick, default=first or base.default)
 
     def _option(self, path: str, opt: Tree, kind: str) -> tuple[str, str | None, Span] | None:
         name_tok = opt.children[0]
@@ -92,7 +92,7 @@ class StyleReader:
         name, value, where = got
         assert value is not None
         if name in ("flesh", "bone"):
-            if not _HEX.fullmatch(value):
+            if not HEX.fullmatch(value):
                 self.diags.error("E073", f"`{value}` is not a colour", where, 'write a colour as "#rrggbb"')
                 return cloud
             return replace(cloud, **{name: srgb_to_linear(value)})

@@ -168,12 +168,25 @@ class StickStyle:
 
 
 @dataclass(frozen=True)
+class Light:
+    """How the cloud is lit (issue 17): one distant light, Lambert on the points' normals.
+    A point of linear colour c with world normal n is drawn
+    c * colour * (ambient + (1 - ambient) * max(0, -n . direction))."""
+
+    direction: Vec3 = (-0.5976, 0.3586, -0.7171)  # unit, the way the light travels: (-1, 0.6, -1.2)
+    colour: Vec3 = (1.0, 1.0, 1.0)  # linear RGB
+    ambient: float = 0.35  # the share of light that reaches every side
+    on: bool = True  # `light { off }`: the cloud drawn in its flat colours
+
+
+@dataclass(frozen=True)
 class Styles:
     """Both styles of a figure (USD carries both) and the one drawn by default."""
 
     cloud: CloudStyle = CloudStyle()
     stick: StickStyle = StickStyle()
     default: str = "stick"
+    light: Light = Light()
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from pygments.token import _TokenType as TokenType
 KEYWORDS: dict[TokenType, tuple[str, ...]] = {
     Keyword.Namespace: ("marionette", "use", "as"),
     Keyword.Declaration: ("class", "species", "segment", "pose", "script", "scene", "tracker", "figure", "camera",
-                          "style", "track"),
+                          "style", "track", "light"),
     Keyword.Constant: ("hold",),
     Keyword.Pseudo: ("x", "y", "z"),  # axes
     Keyword: ("for", "stature", "scale", "default", "radius", "root", "parent", "length", "rest", "at", "limit",

@@ -15,16 +15,19 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyvista as pv
 
-from marionette_lang.core.ir import Camera, Figure, Scene
-from marionette_lang.preview.colour import linear_to_srgb, to_bytes
+from marionette_lang.core.ir import Camera, Figure, Light, Scene
+from marionette_lang.preview.colour import LUT_SIZE, linear_to_srgb, srgb_lut, to_bytes
 from marionette_lang.runtime.camera import CameraPath, camera_path, figures_motion, fit_view, vertical_fov
 from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
+from marionette_lang.runtime.shading import lambert, light_in_joints
 from marionette_lang.runtime.skinning import pose_points, runs
 
 BACKGROUND = (0.08, 0.08, 0.1)
 GRID_COLOUR = (0.35, 0.35, 0.4)
 STICK_COLOUR = (0.95, 0.85, 0.3)
-POINT_SIZE = 2.0
+POINT_SIZE = 2.0  # the smallest cloud point, in pixels
+POINT_SCALE = 0.8  # a cloud point is this x image height / sqrt(points) pixels: 3 px for 20,000 at 480
+MAX_POINT_SIZE = 12.0
 LINE_WIDTH = 3.0
 TRACE_COLOUR = (0.35, 0.75, 1.0)
 TRACE_TICK_COLOUR = (0.75, 0.92, 1.0)
@@ -46,12 +49,41 @@ class FigureView:
     local: np.ndarray  # (N, 3) cloud points or (2S, 3) stick ends, in their joints' frames
     owner: np.ndarray  # (N,) joint of each point
     mesh: pv.PolyData
+    light: Light | None = None  # a lit cloud: shaded at every pose from `normals` and `colours`
+    normals: np.ndarray | None = None  # (N, 3) the cloud's normals, in their joints' frames
+    colours: np.ndarray | None = None  # (N, 3) the cloud's linear colours
     _runs: list[tuple[int, int, int]] = field(init=False, repr=False)
     _local32: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._runs = runs(self.owner)
         self._local32 = np.ascontiguousarray(self.local, dtype=np.float32)
+        if self.light is not None and self.normals is not None and self.colours is not None and len(self.local):
+            self._normals32 = np.ascontiguousarray(self.normals, dtype=np.float32)
+            # the colours times the light's, and LUT_SIZE - 1, so a lit value is a row of the table
+            self._colours32 = (np.asarray(self.colours, dtype=np.float64) * np.asarray(self.light.colour)
+                               * (LUT_SIZE - 1)).astype(np.float32)
+            self._received = np.empty(len(self.local), dtype=np.float32)
+            self._lit = np.empty((len(self.local), 3), dtype=np.float32)
+            self._index = np.empty((len(self.local), 3), dtype=np.int32)
+            self._lut = srgb_lut()
+        else:
+            self.light = None
+
+    def shade(self, index: int) -> None:
+        """Light the cloud as posed at frame index `index` (Lambert in linear light, runtime.shading),
+        writing its sRGB bytes into the mesh's colour array in place, through an encoding table
+        (every lit value lies in 0..1: colours, the light's colour and what a point receives do)."""
+        if self.light is None:
+            return
+        received = lambert(self._normals32, self._runs, light_in_joints(self.world[index], self.light), self.light,
+                           out=self._received)
+        np.multiply(self._colours32, received[:, None], out=self._lit)
+        self._lit += 0.5
+        np.copyto(self._index, self._lit, casting="unsafe")
+        np.take(self._lut, self._index, out=np.asarray(self.mesh.point_data["rgb"]))
+        self.mesh.GetPointData().GetArray("rgb").Modified()
+
 
     def points_at(self, index: int) -> np.ndarray:
         return pose_points(self.local, self.owner, self.world[index])
@@ -67,6 +99,7 @@ class FigureView:
             np.matmul(self._local32[start:stop], m[j, :3, :3].T, out=out[start:stop])
             out[start:stop] += m[j, :3, 3]
         self.mesh.GetPoints().Modified()
+        self.shade(index)
 
     def joints_at(self, index: int) -> np.ndarray:
         """(J, 3) world joint positions at frame index `index`."""
@@ -82,6 +115,11 @@ def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
         mesh = pv.PolyData(pose_points(local, owner, world[0]).astype(np.float32))
         if len(local):  # VTK takes no empty arrays
             mesh.point_data["rgb"] = to_bytes(linear_to_srgb(cloud.colors))  # linear displayColor -> sRGB
+        light = figure.styles.light
+        if light.on:
+            view = FigureView(figure, style, posed, world, local, owner, mesh, light, cloud.normals, cloud.colors)
+            view.shade(0)
+            return view
     else:
         ends, joints = figure_sticks(figure, posed.skel)
         local = ends.reshape(-1, 3)
@@ -90,6 +128,15 @@ def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
         count = len(joints)
         mesh.lines = np.column_stack([np.full(count, 2), 2 * np.arange(count), 2 * np.arange(count) + 1]).ravel()
     return FigureView(figure, style, posed, world, local, owner, mesh)
+
+
+def cloud_point_size(height: int, points: int) -> float:
+    """The side of a cloud's points in pixels, so that its flesh fills the ellipsoids with bones
+    showing through: larger for taller images and sparser clouds, on whole pixels (they land on
+    whole pixels with multisampling off), at least POINT_SIZE: 3 px for 20,000 points at 480 rows,
+    6 at 1080, 2 for 100,000 at 480."""
+    size = round(POINT_SCALE * height / math.sqrt(max(points, 1)))
+    return float(min(max(size, POINT_SIZE), MAX_POINT_SIZE))
 
 
 def ground_grid(extent: float = 3.0, step: float = 0.5,
@@ -142,7 +189,8 @@ class SceneView:
             if view.mesh.n_points == 0:
                 continue
             if view.style == "cloud":
-                plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=POINT_SIZE,
+                size = cloud_point_size(height, view.figure.styles.cloud.points)
+                plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=size,
                                  style="points", lighting=False, name=f"{view.figure.name}/cloud")
             else:
                 plotter.add_mesh(view.mesh, color=STICK_COLOUR, line_width=LINE_WIDTH, lighting=False,
