@@ -26,8 +26,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clamp", action="store_true")
     parser.add_argument("--frames", metavar="A..B", help="default: the scene's frames")
     parser.add_argument("--size", metavar="WxH", default="640x480")
-    parser.add_argument("--style", choices=("stick", "cloud"), help="default: each figure's own style")
-    parser.add_argument("--camera", metavar="NAME", help="default: the scene's first camera")
+    parser.add_argument("--style", choices=("stick", "cloud", "axes"), help="default: each figure's own style")
+    parser.add_argument("--camera", metavar="NAME",
+                        help="default: the scene's first camera; `all`: every camera, tiled in one image")
     parser.add_argument("--traces", action="store_true", help="draw joint trajectories over the frames")
     parser.add_argument("--sheet", type=int, metavar="N", help="write one contact sheet of N frames")
     compile_limits(parser)

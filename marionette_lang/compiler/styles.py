@@ -20,9 +20,9 @@ from marionette_lang.core.ir import CloudStyle, StickStyle, Styles, Vec3
 from marionette_lang.core.names import did_you_mean
 
 DEFAULT_MAX_POINTS = 5_000_000
-KINDS = ("cloud", "stick")
-VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ()}
-FLAGS = {"cloud": (), "stick": ("handless", "footless")}
+KINDS = ("cloud", "stick", "axes")  # axes (issue 17): each segment's frame; it has no options yet
+VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": (), "axes": ()}
+FLAGS = {"cloud": (), "stick": ("handless", "footless"), "axes": ()}
 HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
 
 
@@ -57,14 +57,16 @@ class StyleReader:
             kind = str(kind_tok)
             if kind not in KINDS:
                 self.diags.error("E072", f"unknown style `{kind}`", span(path, kind_tok),
-                                 did_you_mean(kind, KINDS) or "styles: cloud, stick")
+                                 did_you_mean(kind, KINDS) or "styles: cloud, stick, axes")
                 continue
             first = first or kind
             for opt in block.children[1:]:
                 if kind == "cloud":
                     cloud = self._cloud_option(path, opt, cloud)
-                else:
+                elif kind == "stick":
                     stick = self._stick_option(path, opt, stick)
+                else:
+                    self._option(path, opt, kind)  # every option of `axes` is unknown (E072)
         return replace(base, cloud=cloud, stick=stick, default=first or base.default)
 
     def _option(self, path: str, opt: Tree, kind: str) -> tuple[str, str | None, Span] | None:

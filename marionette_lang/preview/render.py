@@ -28,6 +28,7 @@ from marionette_lang.core.outputs import create_folders, folders_to_create
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
 MAX_SIZE = 8192  # --size: each side at most this many pixels
+ALL_CAMERAS = "all"  # --camera all: every camera of the scene, tiled in each frame
 MAX_SHEET_SIDE = 16384  # a contact sheet's width and height at most this
 SHEET_GAP = 4  # pixels of background between contact sheet tiles
 LABEL_COLOUR = (0.9, 0.9, 0.9)
@@ -44,7 +45,7 @@ class RenderOptions:
     size: str = "640x480"  # WxH
     frames: str | None = None  # A..B, default the scene's frames
     style: str | None = None  # stick or cloud, default each figure's own
-    camera: str | None = None  # default the scene's first camera
+    camera: str | None = None  # default the scene's first camera; `all` (no camera of that name): every one, tiled
     traces: bool = False
     sheet: int | None = None  # one contact sheet of N frames
 
@@ -80,6 +81,22 @@ class Plan:
     traces: bool
     sheet: int | None  # N tiles, or None for a sequence
     output: Output
+    views: tuple[str | None, ...] = (None,)  # the cameras drawn in each frame: several for `--camera all`
+
+    @property
+    def tiled(self) -> bool:
+        return len(self.views) > 1
+
+    @property
+    def view_columns(self) -> int:
+        return math.ceil(math.sqrt(len(self.views)))
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """(width, height) of one frame: --size, or with `--camera all` its tiles with SHEET_GAP between."""
+        columns = self.view_columns
+        rows = math.ceil(len(self.views) / columns)
+        return (columns * self.width + (columns - 1) * SHEET_GAP, rows * self.height + (rows - 1) * SHEET_GAP)
 
     @property
     def columns(self) -> int:
@@ -184,7 +201,12 @@ def plan(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> Pla
     if scene is None:
         return None
     span = parse_frames(options.frames, scene, diags)
-    if options.camera is not None and options.camera not in {c.name for c in scene.cameras}:
+    names = tuple(c.name for c in scene.cameras)
+    every = options.camera == ALL_CAMERAS and ALL_CAMERAS not in names  # a camera named `all` is just that one
+    if every and sheet is not None:
+        diags.error("E066", "a contact sheet is drawn through one camera, not `--camera all`", None,
+                    "name one camera with --camera, or render frames with `--camera all` and no --sheet")
+    if options.camera is not None and not every and options.camera not in names:
         names = [c.name for c in scene.cameras]
         diags.error("E067", f"scene {scene.name} has no camera `{options.camera}`", None,
                     did_you_mean(options.camera, names) or (f"cameras: {', '.join(names)}" if names else
@@ -207,8 +229,15 @@ def plan(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> Pla
                         None, f"write for example `{_suggest(output.path)}`, or render one frame with "
                         f"--frames {first}..{first}")
             return None
-    result = Plan(scene, first, last, frames, size[0], size[1], options.style, options.camera, options.traces, sheet,
-                  output)
+    views: tuple[str | None, ...] = (names or (None,)) if every else (options.camera,)
+    result = Plan(scene, first, last, frames, size[0], size[1], options.style, views[0], options.traces, sheet,
+                  output, views)
+    if result.tiled:
+        fw, fh = result.frame_size
+        if fw > MAX_SHEET_SIDE or fh > MAX_SHEET_SIDE:
+            diags.error("E065", f"--camera all tiles {len(views)} views of --size {size[0]}x{size[1]} into a {fw}x{fh} "
+                        f"image, over {MAX_SHEET_SIDE} pixels a side", None, "lower --size")
+            return None
     if sheet is not None:
         sw, sh = result.sheet_size
         if sw > MAX_SHEET_SIDE or sh > MAX_SHEET_SIDE:
@@ -227,7 +256,8 @@ def _metadata(p: Plan, frame: int | None) -> dict[str, object]:
     if frame is None:
         data["ImageDescription"] = f"scene {p.scene.name}: contact sheet of frames {', '.join(map(str, p.frames))}"
     else:
-        data["ImageDescription"] = f"scene {p.scene.name}, frame {frame}"
+        data["ImageDescription"] = f"scene {p.scene.name}, frame {frame}" + (
+            f", cameras {', '.join(v or 'automatic' for v in p.views)}" if p.tiled else "")
         data["marionette:frame"] = frame
     return data
 
@@ -238,6 +268,12 @@ def _progress(total: int, what: str):  # type: ignore[no-untyped-def]
 
     return tqdm(total=total, unit="frame", desc=what, file=sys.stderr, disable=None, leave=False,
                 dynamic_ncols=True)
+
+
+def _grab(plotter) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Render the plotter and read its pixels back, (H, W, 3) uint8 sRGB."""
+    plotter.render()
+    return np.asarray(plotter.screenshot(return_img=True))[:, :, :3]
 
 
 def execute(p: Plan) -> int:
@@ -260,20 +296,33 @@ def execute(p: Plan) -> int:
         if p.traces:
             view.set_traces(range(p.first, p.last + 1))
         label = None
-        if p.sheet is not None:
+        if p.sheet is not None or p.tiled:
             label = plotter.add_text(" ", position="upper_left", font_size=max(8, p.height // 24),
                                      color=LABEL_COLOUR, name="frame-label", render=False)
+        gap = (np.array([round(c * 255) for c in BACKGROUND], dtype=np.int32) * 2 // 3).astype(np.uint8)
+        if p.tiled:
+            fw, fh = p.frame_size
+            tiled = np.empty((fh, fw, 3), dtype=np.uint8)
+            tiled[:] = gap
+        if p.sheet is not None:
             sw, sh = p.sheet_size
-            back = np.array([round(c * 255) for c in BACKGROUND], dtype=np.uint8)
             sheet = np.empty((sh, sw, 3), dtype=np.uint8)
-            sheet[:] = (back.astype(np.int32) * 2 // 3).astype(np.uint8)  # gaps a little darker than a tile
+            sheet[:] = gap  # gaps a little darker than a tile
         with _progress(len(p.frames), p.scene.name) as bar:
             for k, frame in enumerate(p.frames):
                 view.show(frame)
-                if label is not None:
-                    label.SetText(2, f"{frame}")  # vtkCornerAnnotation: 2 is the upper left corner
-                plotter.render()
-                pixels = np.asarray(plotter.screenshot(return_img=True))[:, :, :3]
+                if p.tiled:
+                    for t, name in enumerate(p.views):  # posed once, looked at through each camera
+                        view.use_camera(name)
+                        label.SetText(2, name or "automatic")  # type: ignore[union-attr]
+                        row, col = divmod(t, p.view_columns)
+                        y, x = row * (p.height + SHEET_GAP), col * (p.width + SHEET_GAP)
+                        tiled[y:y + p.height, x:x + p.width] = _grab(plotter)
+                    pixels = tiled
+                else:
+                    if label is not None:
+                        label.SetText(2, f"{frame}")  # vtkCornerAnnotation: 2 is the upper left corner
+                    pixels = _grab(plotter)
                 if p.sheet is None:
                     target = p.output.for_frame(frame)
                     write_image(target, pixels, _metadata(p, frame))
@@ -298,6 +347,9 @@ def execute(p: Plan) -> int:
         plotter.close()
     seconds = time.perf_counter() - start
     size = f"{p.width}x{p.height}"
+    if p.tiled:
+        fw, fh = p.frame_size
+        size = f"{fw}x{fh}, {len(p.views)} cameras tiled at {size}"
     if p.sheet is not None:
         sw, sh = p.sheet_size
         tiles = f"{len(p.frames)} frame{'s' * (len(p.frames) != 1)}"

@@ -17,14 +17,17 @@ import pyvista as pv
 
 from marionette_lang.core.ir import Camera, Figure, Light, Scene
 from marionette_lang.preview.colour import LUT_SIZE, linear_to_srgb, srgb_lut, to_bytes
+from marionette_lang.runtime.axes import axes_local
 from marionette_lang.runtime.camera import CameraPath, camera_path, figures_motion, fit_view, vertical_fov
-from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
+from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, joint_of_segment, pose_figure
 from marionette_lang.runtime.shading import lambert, light_in_joints
 from marionette_lang.runtime.skinning import pose_points, runs
 
 BACKGROUND = (0.08, 0.08, 0.1)
 GRID_COLOUR = (0.35, 0.35, 0.4)
 STICK_COLOUR = (0.95, 0.85, 0.3)
+AXIS_COLOURS = ((110, 110, 120), (235, 64, 52), (80, 200, 90), (70, 130, 240))  # axes style: bone, x, y, z
+AXIS_WIDTH = 2.0
 POINT_SIZE = 2.0  # the smallest cloud point, in pixels
 POINT_SCALE = 0.8  # a cloud point is this x image height / sqrt(points) pixels: 3 px for 20,000 at 480
 MAX_POINT_SIZE = 12.0
@@ -120,14 +123,30 @@ def _figure_view(figure: Figure, frames: np.ndarray, style: str) -> FigureView:
             view = FigureView(figure, style, posed, world, local, owner, mesh, light, cloud.normals, cloud.colors)
             view.shade(0)
             return view
+    elif style == "axes":
+        ends, segments = axes_local(figure.body)
+        local = ends.reshape(-1, 3)
+        owner = np.repeat(joint_of_segment(posed.skel)[segments], 8)
+        mesh = _lines(pose_points(local, owner, world[0]), vertices=False)
+        mesh.cell_data["rgb"] = np.tile(np.array(AXIS_COLOURS, dtype=np.uint8), (len(segments), 1))
     else:
         ends, joints = figure_sticks(figure, posed.skel)
         local = ends.reshape(-1, 3)
         owner = np.repeat(joints, 2)
-        mesh = pv.PolyData(pose_points(local, owner, world[0]).astype(np.float32))
-        count = len(joints)
-        mesh.lines = np.column_stack([np.full(count, 2), 2 * np.arange(count), 2 * np.arange(count) + 1]).ravel()
+        mesh = _lines(pose_points(local, owner, world[0]))
     return FigureView(figure, style, posed, world, local, owner, mesh)
+
+
+def _lines(ends: np.ndarray, vertices: bool = True) -> pv.PolyData:
+    """A mesh of the lines between points 0-1, 2-3, ... of `ends` (float32 points, posed in place);
+    with `vertices` each point is also a vertex cell (the sticks' joints drawn as dots)."""
+    count = len(ends) // 2
+    cells = np.column_stack([np.full(count, 2), 2 * np.arange(count), 2 * np.arange(count) + 1]).ravel()
+    if not vertices:
+        return pv.PolyData(ends.astype(np.float32), lines=cells)
+    mesh = pv.PolyData(ends.astype(np.float32))
+    mesh.lines = cells
+    return mesh
 
 
 def cloud_point_size(height: int, points: int) -> float:
@@ -192,9 +211,21 @@ class SceneView:
                 size = cloud_point_size(height, view.figure.styles.cloud.points)
                 plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, point_size=size,
                                  style="points", lighting=False, name=f"{view.figure.name}/cloud")
+            elif view.style == "axes":
+                plotter.add_mesh(view.mesh, scalars="rgb", rgb=True, line_width=AXIS_WIDTH, lighting=False,
+                                 name=f"{view.figure.name}/axes")
             else:
                 plotter.add_mesh(view.mesh, color=STICK_COLOUR, line_width=LINE_WIDTH, lighting=False,
                                  name=f"{view.figure.name}/sticks")
+        self.apply_camera()
+
+    def use_camera(self, name: str | None) -> None:
+        """Look through the scene's camera `name` (None: the automatic view) from now on, placed
+        at the current frame: how `render --camera all` draws each tile of a frame."""
+        self.camera = next((c for c in self.scene.cameras if c.name == name), None) if name else None
+        self.path = None if self.camera is None else \
+            camera_path(self.camera, len(self.frames), self.roots, self.motion, self.aspect)
+        self.camera_moves = self.camera is not None and self.camera.moves
         self.apply_camera()
 
     def index(self, frame: int) -> int:
