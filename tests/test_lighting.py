@@ -18,7 +18,7 @@ import pytest
 from marionette_lang.cli import build_parser, main
 from marionette_lang.commands.options import load_scene
 from marionette_lang.core.ir import Light
-from marionette_lang.preview.colour import encode_with, linear_to_srgb, srgb_lut, to_bytes
+from marionette_lang.preview.colour import LUT_SIZE, linear_to_srgb, srgb_lut, to_bytes
 from marionette_lang.runtime.shading import lambert, light_in_joints
 
 oiio = pytest.importorskip("OpenImageIO")
@@ -92,7 +92,8 @@ def test_lambert_is_ambient_plus_the_cosine() -> None:
 def test_the_encoding_table_matches_the_transfer_function() -> None:
     values = np.linspace(0.0, 1.0, 10_001)
     exact = to_bytes(linear_to_srgb(values))
-    assert np.abs(encode_with(srgb_lut(), values).astype(int) - exact.astype(int)).max() <= 1
+    looked_up = srgb_lut()[(values * (LUT_SIZE - 1) + 0.5).astype(int)]  # as the view does
+    assert np.abs(looked_up.astype(int) - exact.astype(int)).max() <= 1
 
 
 def test_point_sizes_follow_the_picture_and_the_density() -> None:
@@ -158,3 +159,35 @@ def regenerate() -> None:
 
 if __name__ == "__main__":
     regenerate()
+
+
+def test_the_shading_follows_the_pose() -> None:
+    """Each frame relights the posed cloud: the colours the mesh holds are the runtime's Lambert
+    of that frame's normals, and they change where the figure moves."""
+    from marionette_lang.compiler import load_program
+    from marionette_lang.core.diagnostics import Diagnostics
+    from marionette_lang.preview.colour import linear_to_srgb
+    from marionette_lang.preview.view import SceneView, offscreen_plotter
+    from marionette_lang.runtime.evaluate import figure_cloud
+    from marionette_lang.runtime.skinning import runs
+
+    reach = ROOT / "tests" / "fixtures" / "render" / "reach.mar"
+    scene = load_program(reach, Diagnostics())[1]  # type: ignore[index]
+    plotter = offscreen_plotter(80, 60)
+    try:
+        view = SceneView(plotter, scene, style="cloud")
+        figure_view = view.figures[0]
+        cloud, owner = figure_cloud(figure_view.figure, figure_view.posed.skel)
+        light = figure_view.figure.styles.light
+        colours = {}
+        for frame in (0, 5):
+            view.show(frame)
+            received = lambert(cloud.normals, runs(owner), light_in_joints(figure_view.world[frame], light), light,
+                               out=np.empty(len(owner)))
+            want = to_bytes(linear_to_srgb(cloud.colors * np.asarray(light.colour) * received[:, None]))
+            got = np.asarray(figure_view.mesh.point_data["rgb"])
+            assert np.abs(got.astype(int) - want.astype(int)).max() <= 1
+            colours[frame] = got.copy()
+        assert (colours[0] != colours[5]).any(axis=1).mean() > 0.05
+    finally:
+        plotter.close()

@@ -34,10 +34,3 @@ LUT_SIZE = 16384  # linear steps of `srgb_lut`: under half an 8-bit level apart,
 def srgb_lut(size: int = LUT_SIZE) -> np.ndarray:
     """(size,) uint8: the sRGB byte of linear value i / (size - 1), for encoding many colours at once."""
     return to_bytes(linear_to_srgb(np.arange(size, dtype=np.float64) / (size - 1)))
-
-
-def encode_with(lut: np.ndarray, linear: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Linear values (clipped to 0..1) -> sRGB bytes through `lut` (`srgb_lut`), into `out` if given."""
-    top = len(lut) - 1
-    index = np.clip(linear * top + 0.5, 0, top).astype(np.int32)
-    return np.take(lut, index, out=out)
