@@ -23,11 +23,11 @@ from marionette_lang.core.ir import CloudStyle, StickStyle, Styles, Vec3
 from marionette_lang.core.names import did_you_mean
 
 DEFAULT_MAX_POINTS = 5_000_000
-KINDS = ("cloud", "stick")
-VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ("colour",)}
-FLAGS = {"cloud": (), "stick": ("handless", "footless")}
+KINDS = ("cloud", "stick", "axes")  # axes (issue 17): each segment's frame; it has no options yet
+VALUED = {"cloud": ("points", "seed", "bones", "flesh", "bone"), "stick": ("colour",), "axes": ()}
+FLAGS = {"cloud": (), "stick": ("handless", "footless"), "axes": ()}
 SPELLINGS = {"color": "colour"}  # another spelling of an option, read as the option
-_HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
+HEX = re.compile(r'"#([0-9a-fA-F]{6})"')
 
 
 def max_points_from_env() -> int:
@@ -37,7 +37,7 @@ def max_points_from_env() -> int:
 
 def srgb_to_linear(text: str) -> Vec3:
     """`"#rrggbb"` (sRGB, as colour pickers give it) -> linear RGB, which USD's displayColor is."""
-    match = _HEX.fullmatch(text)
+    match = HEX.fullmatch(text)
     assert match is not None
     out = []
     for i in range(3):
@@ -61,15 +61,17 @@ class StyleReader:
             kind = str(kind_tok)
             if kind not in KINDS:
                 self.diags.error("E072", f"unknown style `{kind}`", span(path, kind_tok),
-                                 did_you_mean(kind, KINDS) or "styles: cloud, stick")
+                                 did_you_mean(kind, KINDS) or "styles: cloud, stick, axes")
                 continue
             first = first or kind
             for opt in block.children[1:]:
                 if kind == "cloud":
                     cloud = self._cloud_option(path, opt, cloud)
-                else:
+                elif kind == "stick":
                     stick = self._stick_option(path, opt, stick)
-        return Styles(cloud, stick, first or base.default)
+                else:
+                    self._option(path, opt, kind)  # every option of `axes` is unknown (E072)
+        return replace(base, cloud=cloud, stick=stick, default=first or base.default)
 
     def _option(self, path: str, opt: Tree, kind: str) -> tuple[str, str | None, Span] | None:
         name_tok = opt.children[0]
@@ -130,7 +132,7 @@ class StyleReader:
 
     def _colour(self, value: str, where: Span) -> Vec3 | None:
         """A `"#rrggbb"` value as linear RGB; E073 for anything else."""
-        if not _HEX.fullmatch(value):
+        if not HEX.fullmatch(value):
             self.diags.error("E073", f"`{value}` is not a colour", where, 'write a colour as "#rrggbb"')
             return None
         return srgb_to_linear(value)

@@ -13,13 +13,13 @@ from pygments.token import _TokenType as TokenType
 KEYWORDS: dict[TokenType, tuple[str, ...]] = {
     Keyword.Namespace: ("marionette", "use", "as"),
     Keyword.Declaration: ("class", "species", "segment", "pose", "script", "scene", "tracker", "figure", "camera",
-                          "style", "track"),
+                          "style", "track", "light"),
     Keyword.Constant: ("hold",),
     Keyword.Pseudo: ("x", "y", "z"),  # axes
     Keyword: ("for", "stature", "scale", "default", "radius", "root", "parent", "length", "rest", "at", "limit",
               "lock", "unless", "fps", "key", "then", "interpolate", "ease", "calibration", "rate", "filter", "led",
               "derive", "frames", "facing", "play", "from", "walk", "take", "via", "offset", "viewbox", "globe",
-              "look", "lon", "lat", "marker", "on", "weight", "label", "up", "add", "blend"),
+              "look", "lon", "lat", "marker", "on", "weight", "label", "up", "add", "blend", "around", "follow", "frame", "all"),
 }
 
 # The TextMate scope of each token (".marionette" is appended); Whitespace has none.

@@ -25,3 +25,12 @@ def linear_to_srgb(linear: np.ndarray) -> np.ndarray:
 def to_bytes(encoded: np.ndarray) -> np.ndarray:
     """sRGB-encoded values in 0..1 -> uint8, rounded."""
     return np.round(np.clip(encoded, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+
+LUT_SIZE = 16384  # linear steps of `srgb_lut`: under half an 8-bit level apart, even in the darks
+
+
+def srgb_lut(size: int = LUT_SIZE) -> np.ndarray:
+    """(size,) uint8: the sRGB byte of linear value i / (size - 1), for encoding many colours at once."""
+    return to_bytes(linear_to_srgb(np.arange(size, dtype=np.float64) / (size - 1)))

@@ -24,10 +24,11 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
 from marionette_lang.core.ir import Scene
 from marionette_lang.core.names import did_you_mean
-from marionette_lang.core.outputs import writable_folder
+from marionette_lang.core.outputs import create_folders, folders_to_create
 from marionette_lang.preview.images import FORMATS, ImageWriteError, image_format
 
 MAX_SIZE = 8192  # --size: each side at most this many pixels
+ALL_CAMERAS = "all"  # --camera all: every camera of the scene, tiled in each frame
 MAX_SHEET_SIDE = 16384  # a contact sheet's width and height at most this
 SHEET_GAP = 4  # pixels of background between contact sheet tiles
 LABEL_COLOUR = (0.9, 0.9, 0.9)
@@ -44,7 +45,7 @@ class RenderOptions:
     size: str = "640x480"  # WxH
     frames: str | None = None  # A..B, default the scene's frames
     style: str | None = None  # stick or cloud, default each figure's own
-    camera: str | None = None  # default the scene's first camera
+    camera: str | None = None  # default the scene's first camera; `all` (no camera of that name): every one, tiled
     traces: bool = False
     sheet: int | None = None  # one contact sheet of N frames
 
@@ -57,6 +58,7 @@ class Output:
     width: int
     head: str = ""
     tail: str = ""
+    folders: tuple[Path, ...] = ()  # missing folders of `path`, outermost first, made before the first image
 
     def for_frame(self, frame: int) -> Path:
         if self.width == 0:
@@ -79,6 +81,22 @@ class Plan:
     traces: bool
     sheet: int | None  # N tiles, or None for a sequence
     output: Output
+    views: tuple[str | None, ...] = (None,)  # the cameras drawn in each frame: several for `--camera all`
+
+    @property
+    def tiled(self) -> bool:
+        return len(self.views) > 1
+
+    @property
+    def view_columns(self) -> int:
+        return math.ceil(math.sqrt(len(self.views)))
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """(width, height) of one frame: --size, or with `--camera all` its tiles with SHEET_GAP between."""
+        columns = self.view_columns
+        rows = math.ceil(len(self.views) / columns)
+        return (columns * self.width + (columns - 1) * SHEET_GAP, rows * self.height + (rows - 1) * SHEET_GAP)
 
     @property
     def columns(self) -> int:
@@ -126,7 +144,8 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
         diags.error("E063", f"`{text}`: a contact sheet is one image, so its name takes no `#`", None,
                     "for example -o out/sheet.png")
         ok = False
-    if not writable_folder(path, text, diags):
+    folders = folders_to_create(path, text, diags)
+    if folders is None:
         return None
     if not runs and path.is_dir():
         diags.error("E061", f"cannot write `{text}`: it is a folder", None, "name an image file inside it")
@@ -134,10 +153,10 @@ def parse_output(text: str, diags: Diagnostics, sheet: bool) -> Output | None:
     if not ok:
         return None
     if not runs:
-        return Output(path, 0)
+        return Output(path, 0, folders=folders)
     match = _HASHES.search(path.name)
     assert match is not None
-    return Output(path, len(match.group()), path.name[:match.start()], path.name[match.end():])
+    return Output(path, len(match.group()), path.name[:match.start()], path.name[match.end():], folders)
 
 
 def parse_frames(text: str | None, scene: Scene, diags: Diagnostics) -> tuple[int, int] | None:
@@ -182,7 +201,12 @@ def plan(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> Pla
     if scene is None:
         return None
     span = parse_frames(options.frames, scene, diags)
-    if options.camera is not None and options.camera not in {c.name for c in scene.cameras}:
+    names = tuple(c.name for c in scene.cameras)
+    every = options.camera == ALL_CAMERAS and ALL_CAMERAS not in names  # a camera named `all` is just that one
+    if every and sheet is not None:
+        diags.error("E066", "a contact sheet is drawn through one camera, not `--camera all`", None,
+                    "name one camera with --camera, or render frames with `--camera all` and no --sheet")
+    if options.camera is not None and not every and options.camera not in names:
         names = [c.name for c in scene.cameras]
         diags.error("E067", f"scene {scene.name} has no camera `{options.camera}`", None,
                     did_you_mean(options.camera, names) or (f"cameras: {', '.join(names)}" if names else
@@ -205,8 +229,15 @@ def plan(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> Pla
                         None, f"write for example `{_suggest(output.path)}`, or render one frame with "
                         f"--frames {first}..{first}")
             return None
-    result = Plan(scene, first, last, frames, size[0], size[1], options.style, options.camera, options.traces, sheet,
-                  output)
+    views: tuple[str | None, ...] = (names or (None,)) if every else (options.camera,)
+    result = Plan(scene, first, last, frames, size[0], size[1], options.style, views[0], options.traces, sheet,
+                  output, views)
+    if result.tiled:
+        fw, fh = result.frame_size
+        if fw > MAX_SHEET_SIDE or fh > MAX_SHEET_SIDE:
+            diags.error("E065", f"--camera all tiles {len(views)} views of --size {size[0]}x{size[1]} into a {fw}x{fh} "
+                        f"image, over {MAX_SHEET_SIDE} pixels a side", None, "lower --size")
+            return None
     if sheet is not None:
         sw, sh = result.sheet_size
         if sw > MAX_SHEET_SIDE or sh > MAX_SHEET_SIDE:
@@ -225,7 +256,8 @@ def _metadata(p: Plan, frame: int | None) -> dict[str, object]:
     if frame is None:
         data["ImageDescription"] = f"scene {p.scene.name}: contact sheet of frames {', '.join(map(str, p.frames))}"
     else:
-        data["ImageDescription"] = f"scene {p.scene.name}, frame {frame}"
+        data["ImageDescription"] = f"scene {p.scene.name}, frame {frame}" + (
+            f", cameras {', '.join(v or 'automatic' for v in p.views)}" if p.tiled else "")
         data["marionette:frame"] = frame
     return data
 
@@ -238,9 +270,21 @@ def _progress(total: int, what: str):  # type: ignore[no-untyped-def]
                 dynamic_ncols=True)
 
 
+def _grab(plotter) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Render the plotter and read its pixels back, (H, W, 3) uint8 sRGB."""
+    plotter.render()
+    return np.asarray(plotter.screenshot(return_img=True))[:, :, :3]
+
+
 def execute(p: Plan) -> int:
-    """Render the plan's frames and write them; 0, or 1 when an image cannot be written."""
+    """Render the plan's frames and write them, making OUT's missing folders first (each one
+    reported on stderr); 0, or 1 when a folder cannot be made or an image cannot be written."""
     from marionette_lang.preview.images import write_image
+
+    failure = create_folders(p.output.folders, str(p.output.path), lambda line: print(line, file=sys.stderr))
+    if failure is not None:
+        print(f"error[E061]: {failure}", file=sys.stderr)
+        return Exit.INPUT_ERROR
     from marionette_lang.preview.view import BACKGROUND, SceneView, offscreen_plotter
 
     plotter = offscreen_plotter(p.width, p.height)
@@ -252,20 +296,33 @@ def execute(p: Plan) -> int:
         if p.traces:
             view.set_traces(range(p.first, p.last + 1))
         label = None
-        if p.sheet is not None:
+        if p.sheet is not None or p.tiled:
             label = plotter.add_text(" ", position="upper_left", font_size=max(8, p.height // 24),
                                      color=LABEL_COLOUR, name="frame-label", render=False)
+        gap = (np.array([round(c * 255) for c in BACKGROUND], dtype=np.int32) * 2 // 3).astype(np.uint8)
+        if p.tiled:
+            fw, fh = p.frame_size
+            tiled = np.empty((fh, fw, 3), dtype=np.uint8)
+            tiled[:] = gap
+        if p.sheet is not None:
             sw, sh = p.sheet_size
-            back = np.array([round(c * 255) for c in BACKGROUND], dtype=np.uint8)
             sheet = np.empty((sh, sw, 3), dtype=np.uint8)
-            sheet[:] = (back.astype(np.int32) * 2 // 3).astype(np.uint8)  # gaps a little darker than a tile
+            sheet[:] = gap  # gaps a little darker than a tile
         with _progress(len(p.frames), p.scene.name) as bar:
             for k, frame in enumerate(p.frames):
                 view.show(frame)
-                if label is not None:
-                    label.SetText(2, f"{frame}")  # vtkCornerAnnotation: 2 is the upper left corner
-                plotter.render()
-                pixels = np.asarray(plotter.screenshot(return_img=True))[:, :, :3]
+                if p.tiled:
+                    for t, name in enumerate(p.views):  # posed once, looked at through each camera
+                        view.use_camera(name)
+                        label.SetText(2, name or "automatic")  # type: ignore[union-attr]
+                        row, col = divmod(t, p.view_columns)
+                        y, x = row * (p.height + SHEET_GAP), col * (p.width + SHEET_GAP)
+                        tiled[y:y + p.height, x:x + p.width] = _grab(plotter)
+                    pixels = tiled
+                else:
+                    if label is not None:
+                        label.SetText(2, f"{frame}")  # vtkCornerAnnotation: 2 is the upper left corner
+                    pixels = _grab(plotter)
                 if p.sheet is None:
                     target = p.output.for_frame(frame)
                     write_image(target, pixels, _metadata(p, frame))
@@ -290,6 +347,9 @@ def execute(p: Plan) -> int:
         plotter.close()
     seconds = time.perf_counter() - start
     size = f"{p.width}x{p.height}"
+    if p.tiled:
+        fw, fh = p.frame_size
+        size = f"{fw}x{fh}, {len(p.views)} cameras tiled at {size}"
     if p.sheet is not None:
         sw, sh = p.sheet_size
         tiles = f"{len(p.frames)} frame{'s' * (len(p.frames) != 1)}"
