@@ -27,7 +27,19 @@ from marionette_lang.compiler.scripts import DEFAULT_FPS
 from marionette_lang.compiler.source import load
 from marionette_lang.compiler.table import Table
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import AXES, Body, Camera, Clip, CloudStyle, Figure, Layer, Light, PoseValues, Scene, StickStyle
+from marionette_lang.core.ir import (
+    AXES,
+    Body,
+    Camera,
+    Clip,
+    CloudStyle,
+    Figure,
+    Layer,
+    Light,
+    PoseValues,
+    Scene,
+    StickStyle,
+)
 
 FIXTURES = Path(__file__).parent / "fixtures"
 STAGES = ("bodies", "poses", "scripts", "scenes")

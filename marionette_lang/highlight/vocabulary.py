@@ -19,7 +19,8 @@ KEYWORDS: dict[TokenType, tuple[str, ...]] = {
     Keyword: ("for", "stature", "scale", "default", "radius", "root", "parent", "length", "rest", "at", "limit",
               "lock", "unless", "fps", "key", "then", "interpolate", "ease", "calibration", "rate", "filter", "led",
               "derive", "frames", "facing", "play", "from", "walk", "take", "via", "offset", "viewbox", "globe",
-              "look", "lon", "lat", "marker", "on", "weight", "label", "up", "add", "blend", "around", "follow", "frame", "all"),
+              "look", "lon", "lat", "marker", "on", "weight", "label", "up", "add", "blend", "around", "follow",
+              "frame", "all"),
 }
 
 # The TextMate scope of each token (".marionette" is appended); Whitespace has none.
