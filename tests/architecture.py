@@ -51,7 +51,7 @@ FLOORS = Floors(
         "compiler": 2,
         "usd": 3, "interchange": 3, "format": 3, "highlight": 3, "scaffold": 3, "preview": 3, "diff": 3,
         "lsp": 3, "tracking": 3, "report": 3,
-        "commands": 4,
+        "commands": 4, "farm": 4,
         "cli": 5, "__main__": 5,
     },
     sideways=frozenset({
@@ -59,10 +59,11 @@ FLOORS = Floors(
         ("tracking", "interchange"),  # marker takes read their points with interchange's C3D and TRC readers
         ("lsp", "format"),  # the language server's formatting is `marionette fmt`
         ("__main__", "cli"),  # `python -m marionette_lang` is the `marionette` command
+        ("commands", "farm"),  # render, solve and compile share out their work as farm tasks (docs/farm.md)
     }),
     argparse=frozenset({"commands", "cli"}),
     names={0: "ground floor", 1: "language and runtime", 2: "compiler", 3: "outputs, tools and tracking",
-           4: "commands", 5: "command line"},
+           4: "commands and the farm", 5: "command line"},
 )
 
 

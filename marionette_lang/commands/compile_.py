@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from marionette_lang.commands.options import compile_limits, force, load_scene
+from marionette_lang.commands.options import compile_limits, farm, force, intermixed, load_scene, on_farm
 from marionette_lang.compiler import budget
 from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.exits import Exit
@@ -24,14 +24,18 @@ HELP = "write USD (.usda, .usdc, .usd)"
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("file", type=Path, metavar="FILE")
-    parser.add_argument("-o", "--output", type=Path, metavar="OUT", help="default: <stem>.usda beside FILE")
+    parser.add_argument("file", type=Path, nargs="+", metavar="FILE",
+                        help="one or more sources; several (or -o a folder) compile as a batch (docs/farm.md)")
+    parser.add_argument("-o", "--output", type=Path, metavar="OUT",
+                        help="default: <stem>.usda beside FILE; a folder: <stem>.usda in it for each FILE")
     parser.add_argument("--scene", metavar="NAME", help="the scene to compile when the file has several")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
     parser.add_argument("--bake", action="store_true",
                         help="also write per-frame points for consumers without skinning (drops the skel binding)")
     compile_limits(parser)
     force(parser)
+    farm(parser)
+    intermixed(parser)
 
 
 def output_path(args: argparse.Namespace, diags: Diagnostics) -> Path | None:
@@ -64,6 +68,10 @@ def fits_disk(scene: Scene, out: Path, bake: bool, diags: Diagnostics) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    files: list[Path] = args.file
+    if len(files) > 1 or (args.output is not None and args.output.is_dir()) or on_farm(args):
+        return _batch(args, files)
+    args.file = files[0]
     diags = Diagnostics()
     out = output_path(args, diags)
     if out is None:
@@ -89,3 +97,18 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {out} (scene {scene.name}: {scene.frame_count} frame{'s' * (scene.frame_count != 1)}, "
           f"{len(scene.figures)} figure{'s' * (len(scene.figures) != 1)})", file=sys.stderr)
     return Exit.OK
+
+
+def _batch(args: argparse.Namespace, files: list[Path]) -> int:
+    """Several sources, or a folder output, or a farm: a task per source (marionette_lang.farm)."""
+    from marionette_lang.commands.options import batch_outputs, farm_where, refused
+    from marionette_lang.farm.jobs.compile import compile_tasks
+    from marionette_lang.farm.run import run_tasks
+
+    outputs = batch_outputs(files, args.output, ".usda")
+    if outputs is None or refused(outputs, files, args):
+        return Exit.INPUT_ERROR
+    tasks = compile_tasks(files, outputs, args.scene, args.clamp, args.bake,
+                          (args.memory_budget, args.max_points, args.allow_outside_root))
+    summary = run_tasks(tasks, farm_where(args), "compile", quiet=len(tasks) > 1)
+    return Exit.OK if summary is not None and not summary.failed else Exit.INPUT_ERROR

@@ -18,6 +18,7 @@ from marionette_lang.core.exits import Exit
 
 if TYPE_CHECKING:  # the scene's types import numpy, which `marionette --help` and `new` do without
     from marionette_lang.core.ir import Body, Program, Scene, Tracker
+    from marionette_lang.farm.cluster import Where
 
 OUTSIDE_ROOT_HELP = "let `use` reach files outside the project root (docs/modules.md)"
 FORCE_HELP = "replace an output that is read-only (an input is never replaced)"
@@ -86,6 +87,89 @@ def refused(targets: list[Path], sources: list[Path], args: argparse.Namespace, 
         return False
     diags.print()
     return True
+
+
+def worker_count(text: str) -> int:
+    """`--workers N`: a positive whole number of worker processes."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of workers") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"--workers needs at least one worker, not {value}")
+    return value
+
+
+def farm(parser: argparse.ArgumentParser) -> None:
+    """`--workers N` and `--cluster ADDRESS` of the commands whose work runs as farm tasks
+    (docs/farm.md); without either the work runs in this process and Dask is not imported."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--workers", type=worker_count, metavar="N",
+                       help="run the tasks on a local Dask cluster of N worker processes (docs/farm.md)")
+    group.add_argument("--cluster", metavar="ADDRESS",
+                       help="run the tasks on an existing Dask cluster: tcp://HOST:8786, or a scheduler file")
+
+
+def farm_where(args: argparse.Namespace) -> Where:
+    """Where `--workers`/`--cluster` ask the tasks to run (in process when neither is given)."""
+    from marionette_lang.farm.cluster import Where
+
+    return Where(workers=args.workers, cluster=args.cluster)
+
+
+def on_farm(args: argparse.Namespace) -> bool:
+    return args.workers is not None or args.cluster is not None
+
+
+def intermixed(parser: argparse.ArgumentParser) -> None:
+    """Let positionals come after options, as in `solve a.mtake b.mtake --tracker T FILE`: argparse
+    alone gives the first run of positionals to the first ones and refuses the rest. The command's
+    parser reads its arguments as `parse_known_intermixed_args` does (every option first, then the
+    positionals in order), which needs no mutually exclusive group holding a positional."""
+    plain = parser.parse_known_args
+
+    def parse(args=None, namespace=None):  # type: ignore[no-untyped-def]
+        parser.parse_known_args = plain  # type: ignore[method-assign]  # intermixed calls it twice inside
+        try:
+            return parser.parse_known_intermixed_args(args, namespace)
+        finally:
+            parser.parse_known_args = parse  # type: ignore[method-assign]
+
+    parser.parse_known_args = parse  # type: ignore[method-assign]
+
+
+def batch_outputs(inputs: list[Path], output: Path | None, suffix: str) -> list[Path] | None:
+    """The output of each input of a batch: `OUT/<stem><suffix>` when OUT is a folder (or ends in
+    `/`), OUT itself for a single input, else `<stem><suffix>` beside each. None after printing
+    why when that cannot be (several inputs and a file OUT, a missing folder, two inputs one name)."""
+    diags = Diagnostics()
+    folder = output is not None and (output.is_dir() or str(output).endswith(("/", "\\")))
+    if output is not None and folder:
+        if not output.is_dir():
+            diags.error("E061", f"cannot write into `{output}`: it does not exist", None, "create the folder first")
+            diags.print()
+            return None
+        outputs = [output / f"{i.stem}{suffix}" for i in inputs]
+    elif output is not None:
+        if len(inputs) > 1:
+            diags.error("E061", f"cannot write {len(inputs)} inputs to the one file `{output}`", None,
+                        "name a folder with -o DIR/")
+            diags.print()
+            return None
+        outputs = [output]
+    else:
+        outputs = [i.with_suffix(suffix) for i in inputs]
+    seen: dict[str, Path] = {}
+    for source, out in zip(inputs, outputs, strict=True):
+        key = str(out.resolve())
+        if key in seen:
+            diags.error("E061", f"cannot write `{out}` twice: `{seen[key]}` and `{source}` both give it", None,
+                        "write them into separate folders")
+        seen.setdefault(key, source)
+    if diags.has_errors:
+        diags.print()
+        return None
+    return outputs
 
 
 def source_and_output(parser: argparse.ArgumentParser, suffix: str) -> None:

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from marionette_lang.commands.options import force, load_tracker, refused
+from marionette_lang.commands.options import farm, force, intermixed, load_tracker, on_farm, refused
 from marionette_lang.core.exits import Exit
 
 MARKER_FILES = (".c3d", ".trc")  # a lab's markers, solved by the whole-body solver (issue 14)
@@ -31,10 +31,13 @@ HELP = "a recorded .mtake, or a lab's .c3d/.trc markers, through a tracker to an
 
 
 def arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("take", type=Path, metavar="TAKE", help="a .mtake recording, or a .c3d or .trc marker file")
+    parser.add_argument("take", type=Path, nargs="+", metavar="TAKE",
+                        help="a .mtake recording, or a .c3d or .trc marker file; several (or -o a folder) solve "
+                             "as a batch (docs/farm.md)")
     parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz")
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz",
+                        help="the take to write; a folder: <stem>.npz in it for each TAKE")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="also write plots of residuals, gaps and joint angles and an index.html into DIR "
                              "(a DIR that is not an earlier report is replaced only with --force)")
@@ -43,12 +46,18 @@ def arguments(parser: argparse.ArgumentParser) -> None:
                              "`calibrate-subject` wrote); default: the class's own")
     parser.add_argument("--clamp", action="store_true", help=argparse.SUPPRESS)
     force(parser)
+    farm(parser)
+    intermixed(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from marionette_lang.core.take import Take, save_take
     from marionette_lang.tracking.solving.pipeline import PipelineError, process_take, species_body
 
+    takes: list[Path] = args.take
+    if len(takes) > 1 or args.output.is_dir() or on_farm(args):
+        return _batch(args, takes)
+    args.take = takes[0]
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
         print(f"{args.output}: error: name a .npz file in an existing folder", file=sys.stderr)
         return Exit.INPUT_ERROR
@@ -151,3 +160,21 @@ def _report(args: argparse.Namespace, out: Processed, tracker: Tracker, body: Bo
                            title=f"{Path(args.take).name} via {tracker.name}")
     print(f"wrote {args.report / 'index.html'}: residuals {summary.rms * 1e3:.1f} mm RMS, "
           f"{summary.max * 1e3:.1f} mm max, {len(summary.contacts)} joint limits reached", file=sys.stderr)
+
+
+def _batch(args: argparse.Namespace, takes: list[Path]) -> int:
+    """Several takes, or a folder output, or a farm: a task per take (marionette_lang.farm)."""
+    from marionette_lang.commands.options import batch_outputs, farm_where
+    from marionette_lang.farm.jobs.solve import solve_tasks
+    from marionette_lang.farm.run import run_tasks
+
+    if args.report:
+        print(f"{args.report}: error: --report writes one take's report; solve the takes one by one for it",
+              file=sys.stderr)
+        return Exit.INPUT_ERROR
+    outputs = batch_outputs(takes, args.output, ".npz")
+    if outputs is None or refused(outputs, [*takes, args.file], args):
+        return Exit.INPUT_ERROR
+    tasks = solve_tasks(takes, outputs, args.file, args.tracker, args.species)
+    summary = run_tasks(tasks, farm_where(args), "solve", quiet=len(tasks) > 1)
+    return Exit.OK if summary is not None and not summary.failed else Exit.INPUT_ERROR

@@ -11,15 +11,34 @@ the open cannot hang the reader, and checked again on the open descriptor. Every
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import os
 import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
 NAME_MAX = 255  # bytes in one path component, as Linux and macOS allow
 PATH_MAX = 4096  # bytes in a whole path
+
+
+# The sets `recorded_inputs` is filling: every file `open_input` opens meanwhile is added to each
+# (a farm's task learns which files its output depends on, marionette_lang/farm/tasks.py).
+_RECORDERS: list[set[Path]] = []
+
+
+@contextlib.contextmanager
+def recorded_inputs() -> Iterator[set[Path]]:
+    """A set that collects the absolute path of every file opened through `open_input` (and so
+    `read_bounded`) while the block runs, links followed."""
+    found: set[Path] = set()
+    _RECORDERS.append(found)
+    try:
+        yield found
+    finally:
+        _RECORDERS.remove(found)
 
 
 class InputError(OSError):
@@ -116,6 +135,8 @@ def open_input(path: str | os.PathLike[str], limit: int) -> BinaryIO:
         if refused is not None:
             raise refused
         fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~os.O_NONBLOCK)
+        for found in _RECORDERS:
+            found.add(Path(os.path.realpath(path)))
         return os.fdopen(fd, "rb")
     except BaseException:
         os.close(fd)

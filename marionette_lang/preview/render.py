@@ -312,3 +312,33 @@ def render(scene: Scene | None, options: RenderOptions, diags: Diagnostics) -> i
     if checked is None:
         return Exit.INPUT_ERROR
     return execute(checked)
+
+
+class FrameDrawer:
+    """A plan's frames drawn one at a time, in any order, each as `execute` draws it: what a farm
+    worker keeps between the frame tasks it is given (marionette_lang.farm.jobs.render)."""
+
+    def __init__(self, p: Plan) -> None:
+        from marionette_lang.preview.view import SceneView, offscreen_plotter
+
+        self.plan = p
+        self.plotter = offscreen_plotter(p.width, p.height)
+        try:
+            self.view = SceneView(self.plotter, p.scene, style=p.style, camera=p.camera)
+            if p.traces:
+                self.view.set_traces(range(p.first, p.last + 1))
+        except BaseException:
+            self.plotter.close()
+            raise
+
+    def write(self, frame: int, target: Path) -> None:
+        """Draw `frame` and write it to `target` (atomically, preview.images)."""
+        from marionette_lang.preview.images import write_image
+
+        self.view.show(frame)
+        self.plotter.render()
+        pixels = np.asarray(self.plotter.screenshot(return_img=True))[:, :, :3]
+        write_image(target, pixels, _metadata(self.plan, frame))
+
+    def close(self) -> None:
+        self.plotter.close()
