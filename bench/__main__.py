@@ -25,6 +25,7 @@ from pathlib import Path
 from bench import (
     bvh_import,
     cloud,
+    farm_render,
     fk,
     frontend,
     large_scene,
@@ -52,6 +53,7 @@ ROWS["13a"] = linear.run  # issue 13: linear cost, 10x the source for check and 
 ROWS["13b"] = record_disk.run  # issue 13: the recorder, arrival to disk with chance headers on the line
 ROWS["13c"] = large_sources.run  # issue 13: the large reproducers through the CLI, within 5 s
 ROWS["14c"] = whole_body.run  # issue 14, item 3: the whole-body marker solver against a per-frame scipy loop
+ROWS["18a"] = farm_render.run  # issue 18: a 240-frame cloud render on 2 local Dask workers against one process
 
 
 HEAD = ["row", "what", "subject", "baseline", "subject median", "baseline median", "ratio", "target", "result"]
