@@ -38,6 +38,10 @@ class Where:
         return f"cluster {self.cluster}" if self.cluster else "this process"
 
 
+class ClusterError(Exception):
+    """The cluster could not be started or reached; the message says which and why."""
+
+
 Lost = Callable[[str, list[str]], None]  # a worker's address, the names of the tasks it was running
 
 
@@ -46,6 +50,11 @@ def client(where: Where):  # type: ignore[no-untyped-def]
     """A dask.distributed Client for `where` (not in process), closed with its cluster after."""
     from distributed import Client, LocalCluster
 
+    try:
+        if where.workers is None:
+            _check_reachable(where)
+    except (OSError, ValueError) as exc:
+        raise ClusterError(f"cannot reach the Dask cluster `{where.cluster}`: {exc}") from None
     if where.workers is not None:
         cluster = LocalCluster(n_workers=where.workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, memory_limit=0, silence_logs=logging.ERROR,
@@ -57,12 +66,22 @@ def client(where: Where):  # type: ignore[no-untyped-def]
             cluster.close()
         return
     assert where.cluster is not None
-    if where.cluster.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://", "inproc://")):
-        connected = Client(where.cluster, timeout=CONNECT_TIMEOUT)
-    else:
-        connected = Client(scheduler_file=str(Path(where.cluster)), timeout=CONNECT_TIMEOUT)
+    try:
+        if where.cluster.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://", "inproc://")):
+            connected = Client(where.cluster, timeout=CONNECT_TIMEOUT)
+        else:
+            connected = Client(scheduler_file=str(Path(where.cluster)), timeout=CONNECT_TIMEOUT)
+    except (OSError, ValueError) as exc:
+        raise ClusterError(f"cannot reach the Dask cluster `{where.cluster}`: {exc}") from None
     with connected:
         yield connected
+
+
+def _check_reachable(where: Where) -> None:
+    """A scheduler file must exist; an address must answer (the Client's own error, if not)."""
+    assert where.cluster is not None
+    if not where.cluster.startswith(("tcp://", "tls://", "ws://", "wss://", "ucx://", "inproc://")):
+        Path(where.cluster).read_text(encoding="utf-8")
 
 
 def on_dask(where: Where, tasks: list[Task], lost: Lost) -> Iterator[Result]:

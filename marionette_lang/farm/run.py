@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from marionette_lang.core.outputs import remove_stale_temporaries
-from marionette_lang.farm.cluster import Where, in_process, on_dask
+from marionette_lang.farm.cluster import ClusterError, Where, in_process, on_dask
 from marionette_lang.farm.commit import remove_stages
 from marionette_lang.farm.manifest import Busy, Manifest, locked
 from marionette_lang.farm.progress import Progress, Summary
@@ -25,6 +25,9 @@ def run_tasks(tasks: list[Task], where: Where, what: str, quiet: bool = False) -
             return _locked_run(tasks, folders, where, what, quiet)
     except Busy as exc:
         print(f"error[E061]: {exc}; wait for it to end", file=sys.stderr)
+        return None
+    except ClusterError as exc:
+        print(f"error: {exc} (docs/farm.md)", file=sys.stderr)
         return None
 
 

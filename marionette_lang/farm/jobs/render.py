@@ -47,16 +47,18 @@ class RenderSource:
                           sort_keys=True)
 
 
-_cache = threading.local()  # per worker thread: (RenderSource, FrameDrawer, its input files)
+# Per worker process: the render last drawn, (RenderSource, FrameDrawer, its input files). Dask's
+# executor threads come and go, so the drawer is the process's, drawn under the lock (one thread
+# at a time: VTK's plotter is not for several; workers should run one thread, docs/farm.md).
+_held: list[tuple[RenderSource, FrameDrawer, frozenset[Path]]] = []
+_lock = threading.Lock()
 
 
 def _drawer(source: RenderSource) -> tuple[FrameDrawer, frozenset[Path]]:
-    held = getattr(_cache, "held", None)
-    if held is not None and held[0] == source:
-        return held[1], held[2]
-    if held is not None:
-        held[1].close()
-        _cache.held = None
+    if _held and _held[0][0] == source:
+        return _held[0][1], _held[0][2]
+    while _held:
+        _held.pop()[1].close()
     from marionette_lang.compiler import load_program
     from marionette_lang.core.inputs import recorded_inputs
     from marionette_lang.preview.render import plan
@@ -71,7 +73,7 @@ def _drawer(source: RenderSource) -> tuple[FrameDrawer, frozenset[Path]]:
     if checked is None:
         raise TaskFailed(diagnostics_text(diags))
     drawer = FrameDrawer(checked)
-    _cache.held = (source, drawer, frozenset(opened))
+    _held.append((source, drawer, frozenset(opened)))
     return drawer, frozenset(opened)
 
 
@@ -83,9 +85,10 @@ class RenderFrame:
     def __call__(self, staged: Path) -> Outcome:
         from marionette_lang.preview.images import ImageWriteError
 
-        drawer, inputs = _drawer(self.source)
         try:
-            drawer.write(self.frame, staged)
+            with _lock:
+                drawer, inputs = _drawer(self.source)
+                drawer.write(self.frame, staged)
         except (ImageWriteError, OSError) as exc:
             reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
             raise TaskFailed(f"error[E068]: cannot write frame {self.frame}: {reason}") from None
