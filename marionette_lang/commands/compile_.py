@@ -25,9 +25,9 @@ HELP = "write USD (.usda, .usdc, .usd)"
 
 def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, nargs="+", metavar="FILE",
-                        help="one or more sources; several (or -o a folder) compile as a batch (docs/farm.md)")
+                        help="one or more sources; several compile as a batch (docs/farm.md)")
     parser.add_argument("-o", "--output", type=Path, metavar="OUT",
-                        help="default: <stem>.usda beside FILE; a folder: <stem>.usda in it for each FILE")
+                        help="default: <stem>.usda beside FILE; for a batch a folder: <stem>.usda in it for each FILE")
     parser.add_argument("--scene", metavar="NAME", help="the scene to compile when the file has several")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
     parser.add_argument("--bake", action="store_true",
@@ -69,7 +69,7 @@ def fits_disk(scene: Scene, out: Path, bake: bool, diags: Diagnostics) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     files: list[Path] = args.file
-    if len(files) > 1 or (args.output is not None and args.output.is_dir()) or on_farm(args):
+    if len(files) > 1 or on_farm(args):
         return _batch(args, files)
     args.file = files[0]
     diags = Diagnostics()
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _batch(args: argparse.Namespace, files: list[Path]) -> int:
-    """Several sources, or a folder output, or a farm: a task per source (marionette_lang.farm)."""
+    """Several sources, or a farm: a task per source (marionette_lang.farm)."""
     from marionette_lang.commands.options import batch_outputs, farm_where, refused
     from marionette_lang.farm.jobs.compile import compile_tasks
     from marionette_lang.farm.run import run_tasks

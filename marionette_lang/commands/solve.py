@@ -32,12 +32,12 @@ HELP = "a recorded .mtake, or a lab's .c3d/.trc markers, through a tracker to an
 
 def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("take", type=Path, nargs="+", metavar="TAKE",
-                        help="a .mtake recording, or a .c3d or .trc marker file; several (or -o a folder) solve "
-                             "as a batch (docs/farm.md)")
+                        help="a .mtake recording, or a .c3d or .trc marker file; several solve as a batch "
+                             "(docs/farm.md)")
     parser.add_argument("--tracker", required=True, metavar="NAME", help="the tracker declared in FILE")
     parser.add_argument("file", type=Path, metavar="FILE", help="the source file declaring the tracker")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.npz",
-                        help="the take to write; a folder: <stem>.npz in it for each TAKE")
+                        help="the take to write; for a batch a folder: <stem>.npz in it for each TAKE")
     parser.add_argument("--report", type=Path, metavar="DIR",
                         help="also write plots of residuals, gaps and joint angles and an index.html into DIR "
                              "(a DIR that is not an earlier report is replaced only with --force)")
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from marionette_lang.tracking.solving.pipeline import PipelineError, process_take, species_body
 
     takes: list[Path] = args.take
-    if len(takes) > 1 or args.output.is_dir() or on_farm(args):
+    if len(takes) > 1 or on_farm(args):
         return _batch(args, takes)
     args.take = takes[0]
     if args.output.suffix != ".npz" or not args.output.parent.is_dir():
@@ -163,7 +163,7 @@ def _report(args: argparse.Namespace, out: Processed, tracker: Tracker, body: Bo
 
 
 def _batch(args: argparse.Namespace, takes: list[Path]) -> int:
-    """Several takes, or a folder output, or a farm: a task per take (marionette_lang.farm)."""
+    """Several takes, or a farm: a task per take (marionette_lang.farm)."""
     from marionette_lang.commands.options import batch_outputs, farm_where
     from marionette_lang.farm.jobs.solve import solve_tasks
     from marionette_lang.farm.run import run_tasks
