@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import statistics
 import time
 from pathlib import Path
 
@@ -39,6 +40,11 @@ assert SOURCE != CLOUD_SOURCE
 
 def _noop(x: int) -> int:
     return x
+
+
+def _cpu() -> float:
+    """This process's CPU seconds, all its threads (a worker's, through client.run)."""
+    return time.process_time()
 
 
 def _fresh(folder: Path) -> Path:
@@ -99,11 +105,20 @@ def run() -> Row:
             assert summary is not None and len(summary.done) == FRAMES and not summary.failed
 
         baseline_s, subject_s = [], []
-        for _ in range(ROUNDS):
-            for fn, samples in ((one_process, baseline_s), (farm, subject_s)):
-                t0 = time.perf_counter()
-                fn()
-                samples.append(time.perf_counter() - t0)
+        cpu: dict[str, list[float]] = {"one": [], "workers": [], "client": []}
+        with Client(cluster.scheduler_address, timeout=60) as watcher:
+            for _ in range(ROUNDS):
+                for fn, samples in ((one_process, baseline_s), (farm, subject_s)):
+                    workers0, here0 = sum(watcher.run(_cpu).values()), time.process_time()
+                    t0 = time.perf_counter()
+                    fn()
+                    samples.append(time.perf_counter() - t0)
+                    here = time.process_time() - here0
+                    if fn is one_process:
+                        cpu["one"].append(here)
+                    else:
+                        cpu["workers"].append(sum(watcher.run(_cpu).values()) - workers0)
+                        cpu["client"].append(here)
 
         # The same bytes, frame by frame (the last round of each).
         names = sorted(p.name for p in (work / "single").glob("f.*.png"))
@@ -140,6 +155,12 @@ def run() -> Row:
         f"Scheduler overhead per task: {fmt_s(bulk)} a no-op task when {NOOPS:,} are submitted at once "
         f"(throughput of the scheduler and 2 workers), {fmt_s(latency[len(latency) // 2])} median round trip "
         f"of one task submitted alone (client -> scheduler -> worker -> client).",
+        "CPU per frame (all threads, medians of the rounds): one process "
+        f"{fmt_s(statistics.median(cpu['one']) / FRAMES)}; the farm's 2 workers "
+        f"{fmt_s(statistics.median(cpu['workers']) / FRAMES)} and its client and scheduler "
+        f"{fmt_s(statistics.median(cpu['client']) / FRAMES)} (on a machine this loaded, CPU is shared "
+        "per runnable thread: one process's BLAS and rasteriser threads can draw as large a share as two "
+        "single-threaded workers).",
         f"Not timed: the LocalCluster's start-up, {fmt_s(started)}, and the workers' first imports (warm-up).",
         "Checked: the farm's 240 frames are byte for byte those of one process.",
         f"Load average at the end of the row: {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} on "
