@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Sdf, Vt
+from pxr import Gf, Sdf, Vt
 
 from bench.timing import Row, fmt_s, interleaved, samples_text, work_dir
 from marionette_lang import cli
@@ -155,6 +155,12 @@ class FloorLayer:
 _SET_BY_CONSTRUCTOR = {"specifier", "typeName", "variability", "custom", "timeSamples"}
 
 
+# Single-value samples (a segment's `xformOp:translate` and `xformOp:orient`) go through the Vt array
+# of their type, one array over the frames, as the writer makes them.
+_SCALAR_ARRAYS: dict[type, type] = {Gf.Vec3f: Vt.Vec3fArray, Gf.Vec3d: Vt.Vec3dArray, Gf.Quatf: Vt.QuatfArray,
+                                    Gf.Quatd: Vt.QuatdArray, Gf.Matrix4d: Vt.Matrix4dArray}
+
+
 def _property(layer: Sdf.Layer, spec: Sdf.PropertySpec) -> _Property:
     fields = tuple((k, _Value.of(spec.GetInfo(k))) for k in spec.ListInfoKeys() if k not in _SET_BY_CONSTRUCTOR)
     if isinstance(spec, Sdf.RelationshipSpec):
@@ -163,7 +169,8 @@ def _property(layer: Sdf.Layer, spec: Sdf.PropertySpec) -> _Property:
     if not times:
         return _Property(spec.name, False, spec.typeName, spec.variability, spec.custom, fields)
     values = [layer.QueryTimeSample(spec.path, t) for t in times]
-    stacked = np.stack([np.array(v) for v in values])
+    scalar = _SCALAR_ARRAYS.get(type(values[0]))
+    stacked = np.array(scalar(values)) if scalar is not None else np.stack([np.array(v) for v in values])
     constant = bool(np.all(stacked == stacked[:1]))
     return _Property(spec.name, False, spec.typeName, spec.variability, spec.custom, fields, times, stacked,
                      type(values[0]), constant)
@@ -198,10 +205,16 @@ def _write_prim(layer: Sdf.Layer, parent: Sdf.Layer | Sdf.PrimSpec, prim: _Prim)
             continue
         attr = Sdf.AttributeSpec(spec, prop.name, prop.type_name, prop.variability, prop.custom)
         for key, value in prop.fields:
-            attr.SetInfo(key, value.make())
+            if key == "connectionPaths":  # the material's shader wiring: a list op, set through its editor
+                attr.connectionPathList.explicitItems = list(value.data.explicitItems)
+            else:
+                attr.SetInfo(key, value.make())
         if prop.samples is not None:
             assert prop.sample_type is not None
-            if prop.constant:
+            scalar = _SCALAR_ARRAYS.get(prop.sample_type)
+            if scalar is not None:
+                values = list(scalar.FromNumpy(prop.samples))
+            elif prop.constant:
                 values = [prop.sample_type.FromNumpy(prop.samples[0])] * len(prop.times)
             else:
                 values = list(map(prop.sample_type.FromNumpy, prop.samples))
