@@ -19,7 +19,6 @@ time) and the cluster's start-up.
 
 from __future__ import annotations
 
-import logging
 import os
 import shutil
 import statistics
@@ -71,9 +70,9 @@ def _plan(path: Path, out: Path):  # type: ignore[no-untyped-def]
 
 
 def run() -> Row:
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    from marionette_lang.farm.cluster import Where
+    from marionette_lang.farm.cluster import Where, local_cluster
     from marionette_lang.farm.jobs.render import frame_tasks
     from marionette_lang.farm.run import run_tasks
     from marionette_lang.preview.render import execute
@@ -85,8 +84,7 @@ def run() -> Row:
     limits = (False, None, None, False)
 
     start = time.perf_counter()
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                           memory_limit=0, silence_logs=logging.ERROR, timeout=120)
+    cluster = local_cluster(2)
     started = time.perf_counter() - start
     try:
         where = Where(cluster=cluster.scheduler_address)

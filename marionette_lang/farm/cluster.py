@@ -15,6 +15,7 @@ import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from marionette_lang.farm.commit import execute
 from marionette_lang.farm.tasks import Result, Task
@@ -48,7 +49,7 @@ Lost = Callable[[str, list[str]], None]  # a worker's address, the names of the 
 @contextlib.contextmanager
 def client(where: Where):  # type: ignore[no-untyped-def]
     """A dask.distributed Client for `where` (not in process), closed with its cluster after."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     try:
         if where.workers is None:
@@ -56,9 +57,7 @@ def client(where: Where):  # type: ignore[no-untyped-def]
     except (OSError, ValueError) as exc:
         raise ClusterError(f"cannot reach the Dask cluster `{where.cluster}`: {exc}") from None
     if where.workers is not None:
-        cluster = LocalCluster(n_workers=where.workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, memory_limit=0, silence_logs=logging.ERROR,
-                               timeout=START_TIMEOUT)
+        cluster = local_cluster(where.workers)
         try:
             with Client(cluster, timeout=START_TIMEOUT) as connected:
                 yield connected
@@ -75,6 +74,16 @@ def client(where: Where):  # type: ignore[no-untyped-def]
         raise ClusterError(f"cannot reach the Dask cluster `{where.cluster}`: {exc}") from None
     with connected:
         yield connected
+
+
+def local_cluster(workers: int) -> Any:
+    """A LocalCluster of `workers` processes, one thread each: what `--workers N` starts, and what
+    bench row 18a times. (Mesa's rasteriser limited to one thread a worker, `LP_NUM_THREADS=1`,
+    changed neither the workers' CPU per frame nor the row's throughput: measured and left out.)"""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                        memory_limit=0, silence_logs=logging.ERROR, timeout=START_TIMEOUT)
 
 
 def _check_reachable(where: Where) -> None:
