@@ -106,12 +106,18 @@ def _probe(addon: object, path: str, frames: list[int]) -> dict[str, object]:
             "frames": frames, "objects": objects, "blender": bpy.app.version_string}
 
 
-def main(request_path: str, out_path: str) -> None:
-    request = json.loads(Path(request_path).read_text(encoding="utf-8"))
-    spec = importlib.util.spec_from_file_location("marionette_usd", request["addon"])
+def load_addon(path: str) -> object:
+    """editors/blender/marionette_usd.py, loaded from its file and registered (tests/blender_roundtrip.py too)."""
+    spec = importlib.util.spec_from_file_location("marionette_usd", path)
     addon = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(addon)
     addon.register()
+    return addon
+
+
+def main(request_path: str, out_path: str) -> None:
+    request = json.loads(Path(request_path).read_text(encoding="utf-8"))
+    addon = load_addon(request["addon"])
     out = [_probe(addon, f["path"], f["frames"]) for f in request["files"]]
     Path(out_path).write_text(json.dumps(out), encoding="utf-8")
 

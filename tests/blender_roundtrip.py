@@ -12,13 +12,13 @@ file, the export's path, the scene's range and rate, and the seconds each step t
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 import time
 from pathlib import Path
 
 import bpy
+from blender_probe import load_addon
 
 
 def _round_trip(addon: object, path: str, export: str) -> dict[str, object]:
@@ -42,10 +42,7 @@ def _round_trip(addon: object, path: str, export: str) -> dict[str, object]:
 
 def main(request_path: str, out_path: str) -> None:
     request = json.loads(Path(request_path).read_text(encoding="utf-8"))
-    spec = importlib.util.spec_from_file_location("marionette_usd", request["addon"])
-    addon = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(addon)
-    addon.register()
+    addon = load_addon(request["addon"])
     out = [_round_trip(addon, f["path"], f["export"]) for f in request["files"]]
     Path(out_path).write_text(json.dumps(out), encoding="utf-8")
 

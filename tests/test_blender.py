@@ -21,9 +21,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pxr import Gf, Usd, UsdGeom, UsdSkel
-from test_usd_readback import SYNTHETIC
+from test_usd_readback import compile_example
 
-from marionette_lang.cli import main as cli_main
 from marionette_lang.usd.writer import CAMERA_LENS_MM
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,17 +51,6 @@ class File:
         return self.seen["objects"][path]
 
 
-def _compile(name: str, folder: Path) -> Path:
-    if name == "synthetic":
-        for rel, text in SYNTHETIC.items():
-            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
-            (folder / rel).write_text(text.lstrip(), encoding="utf-8")
-        src = folder / "lab.mar"
-    else:
-        src = ROOT / "examples" / f"{name}.mar"
-    out = folder / f"{src.stem}.usda"
-    assert cli_main(["compile", str(src), "-o", str(out)]) == 0, f"{src} did not compile"
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +59,7 @@ def files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, File]:
     assert BLENDER_PY.exists(), f"{BLENDER_PY} is missing: `make test` makes it (the pinned bpy, Makefile BPY)"
     stages, request = {}, []
     for name in SOURCES:
-        usd = _compile(name, tmp_path_factory.mktemp(name))
+        usd = compile_example(name, tmp_path_factory.mktemp(name))
         stage = Usd.Stage.Open(str(usd))
         start, end = int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode())
         frames = sorted({round(f) for f in np.linspace(start, end, FRAMES)})

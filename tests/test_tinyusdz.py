@@ -31,9 +31,7 @@ import numpy as np
 import pytest
 import tinyusdz
 from pxr import Usd, UsdGeom, UsdSkel
-from test_usd_readback import SYNTHETIC
-
-from marionette_lang.cli import main as cli_main
+from test_usd_readback import compile_example
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.mar"))
@@ -66,22 +64,11 @@ class File:
         return out
 
 
-def _compile(name: str, folder: Path) -> Path:
-    if name == "synthetic":
-        for rel, text in SYNTHETIC.items():
-            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
-            (folder / rel).write_text(text.lstrip(), encoding="utf-8")
-        src = folder / "lab.mar"
-    else:
-        src = ROOT / "examples" / f"{name}.mar"
-    out = folder / f"{src.stem}.usda"
-    assert cli_main(["compile", str(src), "-o", str(out)]) == 0, f"{src} did not compile"
-    return out
 
 
 @pytest.fixture(scope="module", params=SOURCES)
 def file(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> File:
-    usd = _compile(request.param, tmp_path_factory.mktemp(request.param))
+    usd = compile_example(request.param, tmp_path_factory.mktemp(request.param))
     tiny = tinyusdz.load(str(usd))
     return File(Usd.Stage.Open(str(usd)), tiny, tinyusdz.tydra.convert_to_render_scene(tiny))
 

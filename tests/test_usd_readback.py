@@ -593,6 +593,20 @@ scene lab {
 }
 """,
 }
+
+def compile_example(name: str, folder: Path) -> Path:
+    """`examples/NAME.mar` (or, for "synthetic", SYNTHETIC written into `folder`) compiled to
+    `folder/STEM.usda`: what the Blender and TinyUSDZ tests read."""
+    if name == "synthetic":
+        for rel, text in SYNTHETIC.items():
+            (folder / rel).parent.mkdir(parents=True, exist_ok=True)
+            (folder / rel).write_text(text.lstrip(), encoding="utf-8")
+        src = folder / "lab.mar"
+    else:
+        src = ROOT / "examples" / f"{name}.mar"
+    out = folder / f"{src.stem}.usda"
+    assert cli_main(["compile", str(src), "-o", str(out)]) == 0, f"{src} did not compile"
+    return out
 SOURCES: list[Path | str] = [*EXAMPLES, "synthetic"]
 
 
