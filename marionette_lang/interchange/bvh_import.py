@@ -74,6 +74,16 @@ def output_path(given: Path | None, source: Path, suffix: str, diags: Diagnostic
     return out if writable_folder(out, str(out), diags) else None
 
 
+def mar_output(given: Path | None, source: Path, diags: Diagnostics) -> Path | None:
+    """An importer's OUT.mar (`output_path`), whose stem also names the take the text quotes."""
+    out = output_path(given, source, ".mar", diags)
+    if out is not None and '"' in out.stem:
+        diags.error("E060", f"cannot write `{out}`: the take's name would hold a double quote", None,
+                    "pick an output name without `\"`")
+        return None
+    return out
+
+
 MAX_BVH_BYTES = 1 << 29  # 512 MB of text: hours of motion capture; a larger file is refused, not parsed
 
 
@@ -326,11 +336,7 @@ def import_bvh(src: Path, output: Path | None = None, *, length_unit: str = "cm"
     """`marionette import bvh`: write OUT.mar and its take; 0 written, 1 bad input (diagnostics
     printed, nothing written). `length_unit` is a key of UNITS, `up` of UP."""
     diags = Diagnostics()
-    out = output_path(output, src, ".mar", diags)
-    if out is not None and '"' in out.stem:
-        diags.error("E060", f"cannot write `{out}`: the take's name would hold a double quote", None,
-                    "pick an output name without `\"`")
-        out = None
+    out = mar_output(output, src, diags)
     data = read_input(src, diags) if out is not None else None
     if out is None or data is None:
         diags.print()

@@ -32,7 +32,7 @@ from marionette_lang.interchange.bvh_import import (
     convert_source,
     fps_text,
     identifier,
-    output_path,
+    mar_output,
     read_input,
     report,
     scene_lines,
@@ -207,7 +207,7 @@ def import_onto(src: Path, output: Path | None, onto: str, *, species: str | Non
     """`import bvh FILE --onto ...`: write OUT.mar and the retargeted take OUT.npz; 0 written, 1 bad input.
     With `ignore_limits` the fit follows the bones past the class's ranges (fixed axes kept)."""
     diags = Diagnostics()
-    out = output_path(output, src, ".mar", diags)
+    out = mar_output(output, src, diags)
     target = find_target(onto, species, out, diags) if out is not None else None
     data = read_input(src, diags) if target is not None else None
     if out is None or target is None or data is None:

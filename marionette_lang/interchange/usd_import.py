@@ -33,8 +33,8 @@ from marionette_lang.interchange.bvh_import import (
     Source,
     convert_source,
     identifier,
+    mar_output,
     mar_text,
-    output_path,
     read_input,
     write_imported,
 )
@@ -349,11 +349,7 @@ def import_usd(src: Path, output: Path | None = None, *, skeleton: str | None = 
     """`marionette import usd`: write OUT.mar and its take (the skeleton's own class, or with `onto` the
     motion retargeted onto a declared class); 0 written, 1 bad input (diagnostics printed, nothing written)."""
     diags = Diagnostics()
-    out = output_path(output, src, ".mar", diags)
-    if out is not None and '"' in out.stem:
-        diags.error("E060", f"cannot write `{out}`: the take's name would hold a double quote", None,
-                    "pick an output name without `\"`")
-        out = None
+    out = mar_output(output, src, diags)
     target = None
     if out is not None and onto is not None:
         from marionette_lang.interchange.retarget_import import find_target
