@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_render import read8
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import load_program
@@ -50,13 +51,7 @@ def worlds(scene: Scene) -> list[np.ndarray]:
     return out
 
 
-def read(path: Path) -> np.ndarray:
-    image = oiio.ImageInput.open(str(path))
-    assert image is not None, oiio.geterror()
-    try:
-        return np.asarray(image.read_image(oiio.UINT8))
-    finally:
-        image.close()
+read = read8
 
 
 def tiles(sheet: np.ndarray, count: int, size: tuple[int, int]) -> list[np.ndarray]:

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_render import read8
 
 from marionette_lang.cli import build_parser, main
 from marionette_lang.commands.options import load_scene
@@ -36,12 +37,7 @@ GOLDEN_TOLERANCE = 2.0
 
 
 def read(path: Path) -> np.ndarray:
-    image = oiio.ImageInput.open(str(path))
-    assert image is not None, oiio.geterror()
-    try:
-        return np.asarray(image.read_image(oiio.UINT8))[:, :, :3]
-    finally:
-        image.close()
+    return read8(path)[:, :, :3]
 
 
 def figure_mask(rgb: np.ndarray) -> np.ndarray:

@@ -36,6 +36,16 @@ GOLDEN_FRAME = 3
 GOLDEN_TOLERANCE = 2.0  # mean absolute difference, in 8-bit levels (2/255)
 
 
+def read8(path: Path) -> np.ndarray:
+    """Pixels (H, W, C) as 8-bit levels, whatever the file holds (the camera, light and view tests)."""
+    image = oiio.ImageInput.open(str(path))
+    assert image is not None, oiio.geterror()
+    try:
+        return np.asarray(image.read_image(oiio.UINT8))
+    finally:
+        image.close()
+
+
 def read(path: Path) -> tuple[np.ndarray, object]:
     """Pixels (H, W, C) in the file's own type, and its ImageSpec."""
     image = oiio.ImageInput.open(str(path))

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_render import read8
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import load_program
@@ -35,12 +36,7 @@ LABEL = (slice(0, 24), slice(0, 72))  # the top-left corner where a tile's camer
 
 
 def read(path: Path) -> np.ndarray:
-    image = oiio.ImageInput.open(str(path))
-    assert image is not None, oiio.geterror()
-    try:
-        return np.asarray(image.read_image(oiio.UINT8))[:, :, :3]
-    finally:
-        image.close()
+    return read8(path)[:, :, :3]
 
 
 def render(source: Path, out: Path, *extra: str, size: tuple[int, int] = SIZE) -> np.ndarray:

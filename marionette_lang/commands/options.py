@@ -30,15 +30,20 @@ class Parser(argparse.ArgumentParser):
         self.exit(Exit.USAGE, f"marionette: error: {message}\n")
 
 
-def byte_count(text: str) -> int:
-    """`--memory-budget BYTES`: a positive whole number of bytes."""
+def _positive(text: str, what: str, low: str) -> int:
+    """A positive whole number for an option, or argparse's usage error saying what it counts."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of bytes") from None
+        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of {what}") from None
     if value <= 0:
-        raise argparse.ArgumentTypeError(f"the memory budget must be positive, not {value}")
+        raise argparse.ArgumentTypeError(f"{low}, not {value}")
     return value
+
+
+def byte_count(text: str) -> int:
+    """`--memory-budget BYTES`: a positive whole number of bytes."""
+    return _positive(text, "bytes", "the memory budget must be positive")
 
 
 def factor(text: str) -> float:
@@ -91,13 +96,7 @@ def refused(targets: list[Path], sources: list[Path], args: argparse.Namespace, 
 
 def worker_count(text: str) -> int:
     """`--workers N`: a positive whole number of worker processes."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"`{text}` is not a whole number of workers") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"--workers needs at least one worker, not {value}")
-    return value
+    return _positive(text, "workers", "--workers needs at least one worker")
 
 
 def farm(parser: argparse.ArgumentParser) -> None:
