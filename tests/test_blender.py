@@ -50,6 +50,15 @@ class File:
         assert path in self.seen["objects"], f"Blender has no object for {path}: {sorted(self.seen['objects'])}"
         return self.seen["objects"][path]
 
+    def gprim(self, prim: Usd.Prim) -> dict:
+        """Blender's object for a Points or BasisCurves prim. Blender's importer merges an Xform
+        whose only child is a gprim into one object named after the Xform (`merge_parent_xform`,
+        on by default): a leaf joint's Xform and its segment's Points, so that object is it."""
+        path, parent = str(prim.GetPath()), prim.GetParent()
+        if path not in self.seen["objects"] and parent.IsA(UsdGeom.Xform) and len(parent.GetChildren()) == 1:
+            path = str(parent.GetPath())
+        return self.obj(path)
+
 
 
 
@@ -138,8 +147,10 @@ IMPORT_MS = 2000.0  # Blender imports walk.mar's default compile in at most this
 
 
 def _geometry(stage: Usd.Stage) -> list[Usd.Prim]:
-    """Every figure's cloud and stick prims: the children of its `Cloud`, and its `Sticks`."""
-    return [p for fig in _figures(stage) for p in [*fig.GetChild("Cloud").GetChildren(), fig.GetChild("Sticks")]]
+    """Every figure's cloud and stick prims: the Points under its `Cloud` (each in its joint's
+    Xform), and its `Sticks`."""
+    return [p for fig in _figures(stage)
+            for p in [*(c for c in Usd.PrimRange(fig.GetChild("Cloud")) if c.IsA(UsdGeom.Points)), fig.GetChild("Sticks")]]
 
 
 @pytest.mark.parametrize("name", SOURCES)
@@ -151,7 +162,7 @@ def test_cloud_and_stick_points_match_pxr(files: dict[str, File], name: str) -> 
     assert parts, f"{name}: no cloud or stick prims"
     worst, count = 0.0, 0
     for prim in parts:
-        entry = file.obj(str(prim.GetPath()))
+        entry = file.gprim(prim)
         assert entry["type"] == ("POINTCLOUD" if prim.IsA(UsdGeom.Points) else "CURVES"), entry["type"]
         geom = UsdGeom.PointBased(prim)
         for i, frame in enumerate(file.frames):
@@ -174,7 +185,7 @@ def test_cloud_and_sticks_show_their_display_colour(files: dict[str, File], name
     gives materials to meshes only: the add-on adds it, as docs/usd.md says)."""
     file = files[name]
     for prim in _geometry(file.stage):
-        entry = file.obj(str(prim.GetPath()))
+        entry = file.gprim(prim)
         primvar = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
         want = np.array(primvar.Get(), dtype=np.float64)
         got = np.array(entry["colours"], dtype=np.float64).reshape(-1, 3)

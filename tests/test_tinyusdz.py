@@ -10,8 +10,10 @@ What TinyUSDZ 0.9.4's Python binding gives, and so what is compared (docs/usd.md
   Tydra's skeleton (its parent indices, bind and rest transforms);
 - the animation: Tydra's skeletal channels (translation, rotation, scale samplers per joint) and
   the SkelAnimation's raw time samples;
-- the cloud's prims: Tydra turns each one's time-sampled xform ops into a node animation
-  (translation and rotation samplers) under a node whose global matrix places the figure. The
+- the cloud's prims: each Points sits in its joint's Xform, nested as the joints are. Tydra
+  turns each Xform's time-sampled xform ops into a node animation (translation and rotation
+  samplers, at the frames written: a still value is held, docs/usd.md) and gives the others a
+  local matrix, under a node whose global matrix places the figure. The
   binding exposes no attribute of a Points or BasisCurves prim (`property_names` fails,
   `get_attribute` gives None) and Tydra converts only meshes, so the points are read from
   TinyUSDZ's own serialisation of the parsed prim (`Prim.to_string`), then posed by TinyUSDZ's
@@ -199,32 +201,62 @@ def test_stick_points_match(file: File) -> None:
     assert checked > 0, "no stick points"
 
 
+def _held(times: np.ndarray, values: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """A linear sampler's values at every frame. The cloud's xform ops are held (docs/usd.md):
+    samples at whole frames, and across a gap the two samples are equal, so linear
+    interpolation there gives that value; asserted here, then the value is taken."""
+    at = np.searchsorted(times, frames, side="right") - 1
+    gaps = np.flatnonzero(np.diff(times) > 1)
+    assert np.array_equal(values[gaps], values[gaps + 1]), "a gap between two unequal samples"
+    assert times[0] == frames[0] and times[-1] == frames[-1]
+    return values[at]
+
+
+def _local(node: tinyusdz.RenderNode, anim: tinyusdz.RenderAnimation | None, frames: np.ndarray) -> np.ndarray:
+    """(F, 4, 4) a node's local transform (row vectors) at every frame: its node animation's
+    translation and rotation where it has them, else its local matrix."""
+    local = np.repeat(np.array(node.local_matrix, dtype=np.float64)[None], len(frames), axis=0)
+    if anim is None:
+        return local
+    channels = {c["path"]: c for c in anim.channels()}
+    assert set(channels) <= {"rotation", "translation"} and anim.has_node
+    if "rotation" in channels:
+        times, q = _sampler(anim, channels["rotation"])
+        local[:, :3, :3] = _quat_matrix(_held(times, q.reshape(-1, 4), frames))
+    if "translation" in channels:
+        times, t = _sampler(anim, channels["translation"])
+        local[:, 3, :3] = _held(times, t.reshape(-1, 3), frames)
+    return local
+
+
 def test_cloud_points_match(file: File) -> None:
+    """Each cloud Points sits in its joint's Xform, nested as the joints are: TinyUSDZ's node
+    transforms, composed down the tree from `Cloud`'s global matrix, pose its parsed points
+    where pxr puts them at every frame."""
     anims, nodes = file.animations(), file.nodes()
     frames = np.arange(file.pxr.GetStartTimeCode(), file.pxr.GetEndTimeCode() + 1)
     checked = worst = 0.0
     for fig in file.figures():
-        for scope in ("Cloud",):
-            parent = np.array(nodes[f"{fig.GetPath()}/{scope}"].global_matrix, dtype=np.float64)  # row vectors
-            for prim in fig.GetChild(scope).GetChildren():
-                path = str(prim.GetPath())
-                channels = {c["path"]: c for c in anims[path].channels()}
-                assert sorted(channels) == ["rotation", "translation"] and anims[path].has_node
-                t_times, translate = _sampler(anims[path], channels["translation"])
-                r_times, rotate = _sampler(anims[path], channels["rotation"])
-                assert np.array_equal(t_times, frames) and np.array_equal(r_times, frames)
-                local = _parsed_points(file.tiny.get_prim_at_path(path))
-                posed = np.einsum("nj,fjk->fnk", local, _quat_matrix(rotate.reshape(-1, 4))) + \
-                    translate.reshape(-1, 1, 3)
-                world = posed @ parent[:3, :3] + parent[3, :3]
-                geom = UsdGeom.PointBased(prim)
-                for i, frame in enumerate(frames):
-                    time = Usd.TimeCode(frame)
-                    m = np.array(geom.ComputeLocalToWorldTransform(time))
-                    want = np.array(geom.GetPointsAttr().Get(time), dtype=np.float64) @ m[:3, :3] + m[3, :3]
-                    err = float(np.abs(world[i] - want).max())
-                    assert err < TOL, f"{path} frame {frame}: TinyUSDZ puts a point {err:.2e} m from pxr"
-                    worst = max(worst, err)
-                checked += len(local) * len(frames)
+        cloud = fig.GetChild("Cloud")
+        top = np.array(nodes[str(cloud.GetPath())].global_matrix, dtype=np.float64)  # row vectors
+        world = {str(cloud.GetPath()): np.repeat(top[None], len(frames), axis=0)}
+        for prim in Usd.PrimRange(cloud):
+            path = str(prim.GetPath())
+            if prim == cloud:
+                continue
+            world[path] = _local(nodes[path], anims.get(path), frames) @ world[str(prim.GetParent().GetPath())]
+            if not prim.IsA(UsdGeom.Points):
+                continue
+            local = _parsed_points(file.tiny.get_prim_at_path(path))
+            posed = np.einsum("nj,fjk->fnk", local, world[path][:, :3, :3]) + world[path][:, None, 3, :3]
+            geom = UsdGeom.PointBased(prim)
+            for i, frame in enumerate(frames):
+                time = Usd.TimeCode(frame)
+                m = np.array(geom.ComputeLocalToWorldTransform(time))
+                want = np.array(geom.GetPointsAttr().Get(time), dtype=np.float64) @ m[:3, :3] + m[3, :3]
+                err = float(np.abs(posed[i] - want).max())
+                assert err < TOL, f"{path} frame {frame}: TinyUSDZ puts a point {err:.2e} m from pxr"
+                worst = max(worst, err)
+            checked += len(local) * len(frames)
     assert checked > 0, "no cloud points"
     print(f"{int(checked)} posed points, max error {worst:.2e} m")

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdSkel, UsdValidation
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, UsdValidation
 
 from marionette_lang.cli import main as cli_main
 from marionette_lang.compiler import compile_path
@@ -102,14 +102,15 @@ def vec3(value: object) -> np.ndarray:
 
 
 def children(stage: Usd.Stage, figure: str, prim: str) -> list[Usd.Prim]:
-    """The prims holding a figure's cloud (`Cloud`'s children, one a segment) or sticks (`Sticks`
+    """The prims holding a figure's cloud (the Points under `Cloud`, one a segment, in segment
+    order: each in its joint's Xform, or baked, straight under `Cloud`) or sticks (`Sticks`
     itself, one BasisCurves); `figure` is the SkelRoot's path."""
     scope = stage.GetPrimAtPath(f"{figure}/{prim}")
     if prim == "Sticks":
         assert scope.GetTypeName() == "BasisCurves", f"{figure}/Sticks is a BasisCurves"
         return [scope]
     assert scope and scope.GetTypeName() == "Xform", f"{figure}/{prim} is an Xform"
-    return list(scope.GetChildren())
+    return [p for p in Usd.PrimRange(scope) if p.IsA(UsdGeom.Points)]
 
 
 def stick_joints(stage: Usd.Stage, figure: str) -> list[int]:
@@ -249,18 +250,13 @@ def test_prims_and_transforms(example: Example) -> None:
             assert points.GetWidthsInterpolation() == UsdGeom.Tokens.vertex and len(points.GetWidthsAttr().Get()) == k
             assert min(points.GetWidthsAttr().Get()) > 0
         assert total == n
+        joints = joint_index(stage, figure)
         for part in cloud:
             geom = UsdGeom.PointBased(part)
             assert part.GetAppliedSchemas() == []
             assert not [p for p in part.GetPropertyNames() if p.startswith(("skel:", "primvars:skel:"))]
-            # Moved by translate then orient, sampled at every frame, and nothing else.
-            ops = geom.GetOrderedXformOps()
-            assert [op.GetOpType() for op in ops] == [UsdGeom.XformOp.TypeTranslate, UsdGeom.XformOp.TypeOrient]
-            # A float translation; a double orientation (pxr evaluates a quatf at float precision).
-            precision = UsdGeom.XformOp
-            assert [op.GetPrecision() for op in ops] == [precision.PrecisionFloat, precision.PrecisionDouble]
-            assert all(op.GetTimeSamples() == frames for op in ops)
-            assert all(abs(op.Get(frames[0]).GetLength() - 1) < 1e-6 for op in ops[1:])
+            # Not moved itself: its joint's Xform, of the same name, moves it.
+            assert geom.GetOrderedXformOps() == [] and part.GetParent().GetName() == part.GetName()
             # The authored extent bounds the points in the prim's own space, as UsdGeom computes it.
             points, widths = geom.GetPointsAttr().Get(), UsdGeom.Points(part).GetWidthsAttr().Get()
             computed = UsdGeom.Points.ComputeExtent(points, widths)
@@ -268,6 +264,54 @@ def test_prims_and_transforms(example: Example) -> None:
             assert np.allclose(np.array(geom.GetExtentAttr().Get()), np.array(computed), atol=1e-6)
             plugin = UsdGeom.Boundable.ComputeExtentFromPlugins(UsdGeom.Boundable(part), Usd.TimeCode.Default())
             assert np.allclose(np.array(geom.GetExtentAttr().Get()), np.array(plugin), atol=1e-6)
+        xforms = [p for p in Usd.PrimRange(stage.GetPrimAtPath(f"{figure}/Cloud")) if p.IsA(UsdGeom.Xform)][1:]
+        # The joints' Xforms nest as the joints do, each named after its joint.
+        assert xforms and all(x.GetName() in joints for x in xforms)
+        assert [x.GetName() for x in xforms] == sorted((x.GetName() for x in xforms), key=joints.__getitem__)
+        for x in xforms:
+            parent = x.GetParent()
+            assert parent.GetName() == "Cloud" or parent.GetName() in joints
+            # Moved by translate then orient and nothing else: a float translation, a double
+            # orientation (pxr evaluates a quatf at float precision), each held (see
+            # `_check_ops` in usd/selfcheck.py): a default, or samples at frames from the first
+            # to the last.
+            ops = UsdGeom.Xformable(x).GetOrderedXformOps()
+            assert [op.GetOpType() for op in ops] == [UsdGeom.XformOp.TypeTranslate, UsdGeom.XformOp.TypeOrient]
+            precision = UsdGeom.XformOp
+            assert [op.GetPrecision() for op in ops] == [precision.PrecisionFloat, precision.PrecisionDouble]
+            for op in ops:
+                times = op.GetTimeSamples()
+                assert (not times and op.GetAttr().HasAuthoredValue()) or \
+                    (times[0] == frames[0] and times[-1] == frames[-1] and set(times) <= set(frames))
+            assert abs(ops[1].Get(frames[0]).GetLength() - 1) < 1e-6
+
+
+def test_still_values_are_written_once(example: Example) -> None:
+    """An xform op whose value never changes has a default and no samples (every joint's offset
+    from its parent, but the root's); a sampled one drops the frames inside a run of equal values."""
+    stage = Usd.Stage.Open(str(example.skinned))
+    frames = example.frames.tolist()
+    for name in example.figures:
+        xforms = [p for p in Usd.PrimRange(stage.GetPrimAtPath(f"/{example.scene.name}/{name}/Cloud"))
+                  if p.IsA(UsdGeom.Xform)][1:]
+        for x in xforms[1:]:  # the root joint's Xform comes first
+            assert UsdGeom.Xformable(x).GetOrderedXformOps()[0].GetTimeSamples() == [], x.GetPath()
+        for x in xforms:
+            for op in UsdGeom.Xformable(x).GetOrderedXformOps():
+                times = op.GetTimeSamples()
+                if not times:
+                    continue
+                # The authored samples, exact (pxr's interpolation between two equal values may
+                # differ from them in the last bit): across each gap the two samples are equal, and
+                # each frame inside is that value; a sample inside differs from a neighbour.
+                authored = {t: op.Get(t) for t in times}
+                full = {}
+                for a, b in zip(times, times[1:]):
+                    assert b - a == 1 or authored[a] == authored[b], f"{op.GetAttr().GetPath()} {a}..{b}"
+                    full.update({t: authored[a] for t in frames if a <= t < b})
+                full[times[-1]] = authored[times[-1]]
+                for t in times[1:-1]:
+                    assert not (full[t - 1] == full[t] == full[t + 1]), f"{op.GetAttr().GetPath()} at {t}"
 
 
 def test_orientations_are_sign_continuous(example: Example) -> None:
@@ -275,10 +319,12 @@ def test_orientations_are_sign_continuous(example: Example) -> None:
     between frames turns the short way."""
     stage = Usd.Stage.Open(str(example.skinned))
     for name in example.figures:
-        for part in children(stage, f"/{example.scene.name}/{name}", "Cloud"):
-            op = UsdGeom.Xformable(part).GetOrderedXformOps()[1]
+        for x in Usd.PrimRange(stage.GetPrimAtPath(f"/{example.scene.name}/{name}/Cloud")):
+            if not x.IsA(UsdGeom.Xform) or x.GetName() == "Cloud":
+                continue
+            op = UsdGeom.Xformable(x).GetOrderedXformOps()[1]
             q = np.array([[*op.Get(t).GetImaginary(), op.Get(t).GetReal()] for t in op.GetTimeSamples()])
-            assert np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0), part.GetPath()
+            assert len(q) < 2 or np.all(np.sum(q[1:] * q[:-1], axis=1) >= 0), x.GetPath()
 
 
 def test_material_reads_display_color(example: Example) -> None:
@@ -457,21 +503,31 @@ def test_selfcheck_catches_transform_and_baked_sample_errors(tmp_path: Path) -> 
     with pytest.raises(SelfCheckError, match="time samples"):
         check_layer(_damaged(tmp_path, good, missing_sample), scene, arrays, bake=True)
 
-    def missing_orient(layer: Sdf.Layer) -> None:
-        layer.EraseTimeSample(Sdf.Path(f"{cloud}.xformOp:orient"), float(scene.end))
+    moved_stage = Usd.Stage.Open(str(moved))
+    turning = next(str(x.GetPath()) for x in Usd.PrimRange(moved_stage.GetPrimAtPath(Sdf.Path(cloud).GetParentPath()))
+                   if x.IsA(UsdGeom.Xform) and x.GetAttribute("xformOp:orient").GetNumTimeSamples())
 
-    with pytest.raises(SelfCheckError, match=r"xformOp:orient: .* time samples"):
+    def missing_orient(layer: Sdf.Layer) -> None:
+        layer.EraseTimeSample(Sdf.Path(f"{turning}.xformOp:orient"), float(scene.end))
+
+    with pytest.raises(SelfCheckError, match=r"xformOp:orient: samples from .* to the last"):
         check_layer(_damaged(tmp_path, moved, missing_orient), scene, arrays)
 
+    def orient_twice(layer: Sdf.Layer) -> None:
+        layer.GetAttributeAtPath(Sdf.Path(f"{turning}.xformOp:orient")).default = Gf.Quatd(1)
+
+    with pytest.raises(SelfCheckError, match=r"xformOp:orient: needs either a default or time samples, not both"):
+        check_layer(_damaged(tmp_path, moved, orient_twice), scene, arrays)
+
     def dropped_child(layer: Sdf.Layer) -> None:
-        parent = layer.GetPrimAtPath(Sdf.Path(cloud).GetParentPath())
-        del parent.nameChildren[Sdf.Path(cloud).name]
+        points = Sdf.Path(turning).AppendChild(Sdf.Path(turning).name)
+        del layer.GetPrimAtPath(Sdf.Path(turning)).nameChildren[points.name]
 
     with pytest.raises(SelfCheckError, match="points in its children"):
         check_layer(_damaged(tmp_path, moved, dropped_child), scene, arrays)
-    with pytest.raises(SelfCheckError, match="still moved by"):
+    with pytest.raises(SelfCheckError, match=r"a Xform, expected Points \(baked\)"):
         check_layer(moved, scene, arrays, bake=True)
-    with pytest.raises(SelfCheckError, match="time samples"):
+    with pytest.raises(SelfCheckError, match="expected an Xform, or the joint's own Points"):
         check_layer(good, scene, arrays)
 
 
@@ -675,3 +731,35 @@ def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
         if not sticks:  # UsdGeom's empty extent
             want = UsdGeom.PointBased.ComputeExtent(curves.GetPointsAttr().Get())
             assert np.array_equal(np.array(curves.GetExtentAttr().Get(1.0)), np.array(want))
+
+
+def _deep_chain(depth: int) -> str:
+    segs = "".join(f"  segment s{i} parent {f's{i - 1}' if i else 'root'} length 2cm radius 5mm\n" for i in range(depth))
+    return ("marionette 1\nclass chain {\n" + segs + "}\n"
+            "pose bend for chain {\n  s3 y 20deg\n  s31 x 15deg\n  s32 y -10deg\n  s40 z 30deg\n  s66 y 25deg\n}\n"
+            "script curl for chain {\n  fps 30\n  key rest then 3\n  key bend then 2\n  key bend\n}\n"
+            "scene s {\n  frames 0..8\n  style cloud { points 700 seed 3 }\n"
+            "  figure c : chain { play curl from 0 }\n}\n")
+
+
+def test_a_deep_chain_restarts_its_nesting_and_still_poses_as_the_runtime(tmp_path: Path) -> None:
+    """Past NEST_DEPTH levels a joint's Xform starts again under `Cloud` with its skeleton-space
+    transform (so `.usda` indentation stays bounded); pxr still poses every point as the runtime."""
+    from marionette_lang.usd.geometry import NEST_DEPTH
+
+    src, out = tmp_path / "deep.mar", tmp_path / "deep.usda"
+    src.write_text(_deep_chain(2 * NEST_DEPTH + 6), encoding="utf-8")
+    assert cli_main(["compile", str(src), "-o", str(out)]) == 0
+    scene = compile_scene(src)
+    frames = np.arange(scene.start, scene.end + 1, dtype=np.float64)
+    rt = runtime(scene.figures[0], frames)
+    stage = Usd.Stage.Open(str(out))
+    tops = [p.GetName() for p in stage.GetPrimAtPath("/s/c/Cloud").GetChildren()]
+    assert len(tops) == 3 and tops[0] == "root", tops  # the root, and a restart every NEST_DEPTH levels
+    deepest = max(p.GetPath().pathElementCount for p in Usd.PrimRange(stage.GetPrimAtPath("/s/c/Cloud")))
+    assert deepest <= 3 + NEST_DEPTH + 1
+    restarted = stage.GetPrimAtPath(f"/s/c/Cloud/{tops[1]}")
+    assert UsdGeom.Xformable(restarted).GetOrderedXformOps()[0].GetTimeSamples(), "moves in skeleton space"
+    for i, frame in enumerate(frames):
+        err = np.abs(evaluated(stage, "/s/c", "Cloud", frame) - rt.points("Cloud", i)).max()
+        assert err < TOL, f"frame {frame}: pxr and runtime differ by {err:.2e} m"

@@ -22,7 +22,8 @@ class FigureArrays:
     translations: np.ndarray  # (F, J, 3) float32
     rotations: np.ndarray  # (F, J, 4) float32, x y z w
     scales: np.ndarray  # (J, 3) float16, every frame the same
-    world: np.ndarray  # (F, J, 4, 4) skeleton space, float64: what the cloud's and sticks' prims follow
+    world: np.ndarray  # (F, J, 4, 4) skeleton space, float64: what the sticks (and a baked cloud) follow
+    local_rotations: np.ndarray  # (F, J, 4) float64, x y z w, continuous: what the cloud's joint Xforms turn by
 
 
 def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:
@@ -50,16 +51,16 @@ def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     # End joints do not rotate: their identity quaternions are continuous already, so only the
     # segments' rotations are computed and made continuous, then copied in run by run (the
     # segments' joints are in segment order, each leaf's end joint right after it).
-    rotations = np.zeros((count, size, 4), dtype=np.float32)
-    rotations[:, :, 3] = 1.0
     order = skel.segment_of[joints]
     quats = continuous(euler_quaternions(seg_angles if np.array_equal(order, np.arange(len(order)))
                                          else seg_angles[:, order]))
+    local_rotations = np.zeros((count, size, 4))
+    local_rotations[:, :, 3] = 1.0
     for first, last, seg in _runs(joints):
-        rotations[:, first:last] = quats[:, seg:seg + last - first]
-    rotations += np.float32(0)
+        local_rotations[:, first:last] = quats[:, seg:seg + last - first]
+    rotations = local_rotations.astype(np.float32) + np.float32(0)
     rest = rest_local(figure, skel)
     bind = world_transforms(skel, rest[None])[0]
     world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at))
     return FigureArrays(skel, rest + 0.0, bind + 0.0, translations, rotations,
-                        np.ones((size, 3), dtype=np.float16), world)
+                        np.ones((size, 3), dtype=np.float16), world, local_rotations)

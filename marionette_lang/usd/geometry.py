@@ -16,6 +16,7 @@ extents) in skeleton space at every frame. The sticks are the same either way.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,10 @@ from marionette_lang.usd.specs import attr
 CLOUD_WIDTH = 0.006  # metres: the diameter of every cloud point
 STICK_WIDTH = 0.01  # metres: the width of every stick
 XFORM_OPS = ("xformOp:translate", "xformOp:orient")
+# The cloud's joint Xforms nest at most this deep: a deeper joint's Xform starts again under
+# `Cloud`, moved by its skeleton-space transform, so `.usda` indentation (four spaces a level on
+# every line, time samples included) stays bounded on a hostile 20,000-deep chain.
+NEST_DEPTH = 32
 ORIENT_DIGITS = 9  # decimals of the orientations' quaternions
 
 T = Sdf.ValueTypeNames
@@ -133,61 +138,128 @@ def _rigid(m: np.ndarray, points: np.ndarray, translate: bool = True) -> np.ndar
 
 
 class Motion:
-    """What the children follow: every joint's skeleton-space transform at every time, and each
-    joint's as USD values, made once and shared by its cloud and stick prims."""
+    """What the cloud's joint Xforms and the sticks follow, made once per figure: each joint's
+    local transform (the Xforms nest as the joints do) and its skeleton-space one (the sticks'
+    ends, and a baked cloud)."""
 
-    def __init__(self, world: np.ndarray, times: list[float]):
+    def __init__(self, translations: np.ndarray, rotations: np.ndarray, world: np.ndarray, times: list[float]):
         self.times = times
         self.world = world  # (F, J, 4, 4) float64
-        quats = continuous(matrix_quaternions(world[..., :3, :3]))  # x y z w, as GfQuatd lies in memory
-        self._translations = _f32(np.swapaxes(world[..., :3, 3], 0, 1))  # (J, F, 3)
+        self._translations = _f32(np.swapaxes(translations, 0, 1))  # (J, F, 3), local
         # Double quaternions: pxr turns a quatf orient into a matrix at float precision, which for a
         # joint turned 0.01 rad from its axis is off by 7e-6 (1e-15 from a quatd). Rounded to
         # ORIENT_DIGITS decimals (a rotation within 1e-9), so the text holds no 17-digit numbers.
-        self._orients = np.ascontiguousarray(np.swapaxes(np.round(quats, ORIENT_DIGITS), 0, 1)) + 0.0  # (J, F, 4)
-        self._values: dict[int, tuple[list[Gf.Vec3f], list[Gf.Quatd]]] = {}
+        self._orients = np.ascontiguousarray(np.swapaxes(np.round(rotations, ORIENT_DIGITS), 0, 1)) + 0.0  # (J, F, 4)
 
-    def values(self, joint: int) -> tuple[list[Gf.Vec3f], list[Gf.Quatd]]:
-        """The joint's translations and orientations at every time."""
-        if joint not in self._values:
-            self._values[joint] = (list(Vt.Vec3fArray.FromNumpy(self._translations[joint])),
-                                   list(Vt.QuatdArray.FromNumpy(self._orients[joint])))
-        return self._values[joint]
+    def translate(self, joint: int, skeleton_space: bool = False) -> Held:
+        values = _f32(self.world[:, joint, :3, 3]) if skeleton_space else self._translations[joint]
+        return held(values, Vt.Vec3fArray.FromNumpy)
 
-
-def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion) -> None:
-    """The joint's transform as `xformOp:translate` and `xformOp:orient` samples at every time."""
-    translate = attr(prim, XFORM_OPS[0], T.Float3).path
-    orient = attr(prim, XFORM_OPS[1], T.Quatd).path
-    attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
-    set_sample = layer.SetTimeSample
-    translations, orients = move.values(joint)
-    for t, xyz, quat in zip(move.times, translations, orients, strict=True):
-        set_sample(translate, t, xyz)
-        set_sample(orient, t, quat)
+    def orient(self, joint: int, skeleton_space: bool = False) -> Held:
+        if skeleton_space:
+            quats = continuous(matrix_quaternions(self.world[:, joint, :3, :3]))
+            return held(np.round(quats, ORIENT_DIGITS) + 0.0, Vt.QuatdArray.FromNumpy)
+        return held(self._orients[joint], Vt.QuatdArray.FromNumpy)
 
 
-def _place(layer: Sdf.Layer, prim: Sdf.PrimSpec, part: Part, local: np.ndarray, bind: np.ndarray, width: float,
-           move: Motion, bake: bool, normals: np.ndarray | None = None) -> None:
-    """A child's points (and normals) and extent, moved by its joint's transform or, baked, posed at every time."""
-    j = part.joint
-    rest = _rigid(bind[j], local) if bake else local
-    points = attr(prim, "points", T.Point3fArray, _vec3(rest)).path
-    normal_path = None
-    if normals is not None:
-        value = _vec3(_rigid(bind[j], normals, False) if bake else normals)
-        normal_path = attr(prim, "normals", T.Normal3fArray, value, interpolation=UsdGeom.Tokens.vertex).path
-    extent = attr(prim, "extent", T.Float3Array, _extent(rest, width)).path
-    if not bake:
-        _animate(layer, prim, j, move)
+@dataclass(frozen=True)
+class Held:
+    """An attribute's values over the frames, less the frames that carry no news: a value that
+    never changes is written once, as the default; otherwise a sample at the first and last
+    frame and wherever the value differs from the frame before or after, since interpolating
+    between two equal samples gives that value at every frame between them."""
+
+    default: object | None
+    keep: np.ndarray  # (F,) bool: the frames sampled (none when `default` is set)
+    values: list[object]  # the sampled frames' values
+
+
+def held(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]]) -> Held:
+    """`values` (F, k) as a `Held`; `to_vt` makes a Vt array of the kept rows."""
+    same = np.all(values[1:] == values[:-1], axis=1)
+    if same.all():
+        return Held(to_vt(values[:1])[0], np.zeros(len(values), dtype=bool), [])
+    keep = np.ones(len(values), dtype=bool)
+    keep[1:-1] = ~(same[:-1] & same[1:])
+    return Held(None, keep, list(to_vt(values[keep])))
+
+
+def _write_held(layer: Sdf.Layer, prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: Held,
+                times: np.ndarray) -> None:
+    spec = attr(prim, name, type_name, value.default)
+    if value.default is not None:
         return
+    set_sample, path = layer.SetTimeSample, spec.path
+    for t, v in zip(times[value.keep].tolist(), value.values, strict=True):
+        set_sample(path, t, v)
+
+
+def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion, skeleton_space: bool) -> None:
+    """The joint's local (or skeleton-space) transform as `xformOp:translate` and
+    `xformOp:orient`, held (see `Held`)."""
+    times = np.asarray(move.times)
+    _write_held(layer, prim, XFORM_OPS[0], T.Float3, move.translate(joint, skeleton_space), times)
+    _write_held(layer, prim, XFORM_OPS[1], T.Quatd, move.orient(joint, skeleton_space), times)
+    attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
+
+
+def _points(prim: Sdf.PrimSpec, part: Part, geo: FigureGeometry, bind: np.ndarray | None) -> tuple[
+        Sdf.Path, Sdf.Path, Sdf.Path]:
+    """A cloud child's per-point arrays and extent, in its joint's frame (or, given the bind
+    transforms, baked: in skeleton space at the bind pose); the paths of points, normals, extent."""
+    span = slice(part.start, part.stop)
+    # One width per point rather than a constant one: UsdGeom's own extent computation for
+    # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
+    widths = np.full(part.stop - part.start, CLOUD_WIDTH, dtype=np.float32)
+    attr(prim, "widths", T.FloatArray, Vt.FloatArray.FromNumpy(widths), interpolation=UsdGeom.Tokens.vertex)
+    attr(prim, "primvars:displayColor", T.Color3fArray, _vec3(geo.cloud_colors[span]),
+         interpolation=UsdGeom.Tokens.vertex)
+    rest, normals = geo.cloud_local[span], geo.cloud_normals[span]
+    if bind is not None:
+        rest, normals = _rigid(bind[part.joint], rest), _rigid(bind[part.joint], normals, False)
+    points = attr(prim, "points", T.Point3fArray, _vec3(rest)).path
+    normal_path = attr(prim, "normals", T.Normal3fArray, _vec3(normals), interpolation=UsdGeom.Tokens.vertex).path
+    return points, normal_path, attr(prim, "extent", T.Float3Array, _extent(rest, CLOUD_WIDTH)).path
+
+
+def _baked(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion) -> None:
+    """`--bake`: a Points per segment straight under `Cloud`, posed in skeleton space at every time."""
     set_sample = layer.SetTimeSample
-    for t, m in zip(move.times, move.world[:, j], strict=True):
-        posed = _rigid(m, local)
-        set_sample(points, t, _vec3(posed))
-        if normal_path is not None:
-            set_sample(normal_path, t, _vec3(_rigid(m, normals, False)))  # type: ignore[arg-type]
-        set_sample(extent, t, _extent(posed, width))
+    for part in geo.cloud_parts():
+        prim = Sdf.PrimSpec(cloud, part.name, Sdf.SpecifierDef, "Points")
+        points, normal_path, extent = _points(prim, part, geo, bind)
+        local, normals = geo.cloud_local[part.start:part.stop], geo.cloud_normals[part.start:part.stop]
+        for t, m in zip(move.times, move.world[:, part.joint], strict=True):
+            posed = _rigid(m, local)
+            set_sample(points, t, _vec3(posed))
+            set_sample(normal_path, t, _vec3(_rigid(m, normals, False)))
+            set_sample(extent, t, _extent(posed, CLOUD_WIDTH))
+
+
+def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, parents: np.ndarray,
+                move: Motion) -> None:
+    """An Xform per joint with points in its subtree, nested as the joints are and moved by the
+    joint's local transform, each holding first its segment's Points (named after the segment,
+    so unique among its siblings, the child segments' Xforms): a joint's constant offset from its
+    parent is then written once, and only what turns is sampled. Past NEST_DEPTH levels a joint's
+    Xform starts again under `Cloud`, with its skeleton-space transform."""
+    parts = {p.joint: p for p in geo.cloud_parts()}
+    depth = np.zeros(len(parents), dtype=np.int64)
+    needed = np.zeros(len(parents), dtype=bool)
+    for j in parts:
+        while j >= 0 and not needed[j]:
+            needed[j] = True
+            j = int(parents[j])
+    specs: dict[int, Sdf.PrimSpec] = {}
+    for j in np.flatnonzero(needed).tolist():  # parents before children, siblings in order
+        up = int(parents[j])
+        depth[j] = 0 if up < 0 or depth[up] + 1 == NEST_DEPTH else depth[up] + 1
+        restart = up >= 0 and depth[j] == 0
+        parent = cloud if depth[j] == 0 else specs[up]
+        specs[j] = xform = Sdf.PrimSpec(parent, geo.joint_names[j], Sdf.SpecifierDef, "Xform")
+        _animate(layer, xform, j, move, restart)
+        if j in parts:
+            _points(Sdf.PrimSpec(xform, geo.joint_names[j], Sdf.SpecifierDef, "Points"), parts[j], geo, None)
 
 
 def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:
@@ -223,23 +295,16 @@ def _sticks(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.
 
 
 def write_geometry(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
-                   bake: bool = False) -> None:
+                   parents: np.ndarray, bake: bool = False) -> None:
     """`Cloud` and `Sticks` under the SkelRoot spec `root`, and the `Looks/DisplayColor` material
-    both are bound to; `bind` is (J, 4, 4) skeleton space, `move` every joint at every time."""
+    both are bound to; `bind` is (J, 4, 4) skeleton space, `parents` each joint's parent (-1 for
+    the root), `move` every joint at every time."""
     material = root.path.AppendPath(MATERIAL)
     cloud = Sdf.PrimSpec(root, "Cloud", Sdf.SpecifierDef, "Xform")
     bind_material(cloud, material)
-    for part in geo.cloud_parts():
-        prim = Sdf.PrimSpec(cloud, part.name, Sdf.SpecifierDef, "Points")
-        span = slice(part.start, part.stop)
-        count = part.stop - part.start
-        # One width per point rather than a constant one: UsdGeom's own extent computation for
-        # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
-        attr(prim, "widths", T.FloatArray, Vt.FloatArray.FromNumpy(np.full(count, CLOUD_WIDTH, dtype=np.float32)),
-             interpolation=UsdGeom.Tokens.vertex)
-        attr(prim, "primvars:displayColor", T.Color3fArray, _vec3(geo.cloud_colors[span]),
-             interpolation=UsdGeom.Tokens.vertex)
-        _place(layer, prim, part, geo.cloud_local[span], bind, CLOUD_WIDTH, move, bake, geo.cloud_normals[span])
-
+    if bake:
+        _baked(layer, cloud, geo, bind, move)
+    else:
+        _joint_tree(layer, cloud, geo, parents, move)
     _sticks(layer, root, geo, bind, move, material)
     assert write_material(root) == material

@@ -92,37 +92,65 @@ def _samples(layer: Sdf.Layer, path: Sdf.Path, expected: list[float], want: int 
 
 def _check_parts(layer: Sdf.Layer, scope: Sdf.Path, type_name: str, per_point: tuple[str, ...],
                  animated: tuple[str, ...], expected: list[float], bake: bool) -> list[int]:
-    """The scope's children: each of `type_name`, one value per point in every per-point array,
-    moved by time-sampled xform ops (or, baked, with every animated array sampled at every time),
-    and bound to no skeleton. Returns each child's point count."""
+    """The points under `scope`, each child of `type_name` with one value per point in every
+    per-point array and bound to no skeleton. Baked, they are `scope`'s children with every
+    animated array sampled at every time; otherwise each sits in its joint's Xform of the same
+    name, in a tree of Xforms moved by held xform ops (`_check_ops`). Each one's point count."""
     spec = layer.GetPrimAtPath(scope)
     if spec is None:
         raise SelfCheckError(f"{scope}: missing")
-    counts = []
-    for prim in spec.nameChildren:
+    counts: list[int] = []
+    todo = list(reversed(spec.nameChildren))
+    while todo:
+        prim = todo.pop()
         path = prim.path
-        if prim.typeName != type_name:
-            raise SelfCheckError(f"{path}: a {prim.typeName or 'typeless prim'}, expected {type_name}")
         if prim.HasInfo("apiSchemas") or any(p.name.startswith(("skel:", "primvars:skel:")) for p in prim.properties):
             raise SelfCheckError(f"{path}: bound to a skeleton (the cloud and sticks move by transforms)")
-        count = _length(layer, path.AppendProperty("points"))
-        if not count:
-            raise SelfCheckError(f"{path}.points: missing or empty")
-        for name in per_point:
-            got = _length(layer, path.AppendProperty(name))
-            if got != count:
-                raise SelfCheckError(f"{path}.{name}: {got} elements, expected {count}")
-        if _length(layer, path.AppendProperty("extent")) != 2:
-            raise SelfCheckError(f"{path}.extent: not two corners")
         moved = [p for p in XFORM_OPS if layer.GetAttributeAtPath(path.AppendProperty(p)) is not None]
-        if bake and moved:
-            raise SelfCheckError(f"{path}: baked but still moved by {', '.join(moved)}")
-        if bake:
-            for name in animated:
-                _samples(layer, path.AppendProperty(name), expected, count)
-            _samples(layer, path.AppendProperty("extent"), expected, 2)
-        else:
-            for name in XFORM_OPS:
-                _samples(layer, path.AppendProperty(name), expected, None)
-        counts.append(count)
+        if not bake and prim.typeName == "Xform":
+            _check_ops(layer, path, expected)
+            todo.extend(reversed(prim.nameChildren))
+            continue
+        if prim.typeName != type_name or (not bake and prim.name != path.GetParentPath().name):
+            want = f"{type_name} (baked)" if bake else f"an Xform, or the joint's own {type_name} named `{prim.name}`"
+            raise SelfCheckError(f"{path}: a {prim.typeName or 'typeless prim'}, expected {want}")
+        if moved:
+            raise SelfCheckError(f"{path}: moved by {', '.join(moved)} (its joint's Xform moves it)")
+        counts.append(_check_points(layer, path, per_point, animated, expected, bake))
     return counts
+
+
+def _check_ops(layer: Sdf.Layer, path: Sdf.Path, expected: list[float]) -> None:
+    """A joint's Xform: `xformOpOrder` is XFORM_OPS and each op has a default or held samples, at
+    frames of the scene including its first and last (between them interpolation holds)."""
+    order = layer.GetAttributeAtPath(path.AppendProperty("xformOpOrder"))
+    if order is None or list(order.default or []) != list(XFORM_OPS):
+        raise SelfCheckError(f"{path}.xformOpOrder: expected {list(XFORM_OPS)}")
+    frames = set(expected)
+    for name in XFORM_OPS:
+        op = path.AppendProperty(name)
+        spec = layer.GetAttributeAtPath(op)
+        times = layer.ListTimeSamplesForPath(op) if spec is not None else []
+        if spec is None or (spec.default is None) == (not times):
+            raise SelfCheckError(f"{op}: needs either a default or time samples, not {'both' if times else 'neither'}")
+        if times and (times[0] != expected[0] or times[-1] != expected[-1] or not frames.issuperset(times)):
+            raise SelfCheckError(f"{op}: samples from {times[0]} to {times[-1]}, expected frames of "
+                                 f"{expected[0]:g}..{expected[-1]:g} from the first to the last")
+
+
+def _check_points(layer: Sdf.Layer, path: Sdf.Path, per_point: tuple[str, ...], animated: tuple[str, ...],
+                  expected: list[float], bake: bool) -> int:
+    count = _length(layer, path.AppendProperty("points"))
+    if not count:
+        raise SelfCheckError(f"{path}.points: missing or empty")
+    for name in per_point:
+        got = _length(layer, path.AppendProperty(name))
+        if got != count:
+            raise SelfCheckError(f"{path}.{name}: {got} elements, expected {count}")
+    if _length(layer, path.AppendProperty("extent")) != 2:
+        raise SelfCheckError(f"{path}.extent: not two corners")
+    if bake:
+        for name in animated:
+            _samples(layer, path.AppendProperty(name), expected, count)
+        _samples(layer, path.AppendProperty("extent"), expected, 2)
+    return count

@@ -141,7 +141,9 @@ def build_layer(layer: Sdf.Layer, scene: Scene, arrays: list[FigureArrays], bake
         for figure, figure_arr in zip(scene.figures, arrays, strict=True):
             _figure(layer, top, figure, figure_arr, frames)
             write_geometry(layer, top.nameChildren[figure.name], figure_geometry(figure, figure_arr.skel),
-                           figure_arr.bind_world, Motion(figure_arr.world, frames.tolist()), bake)
+                           figure_arr.bind_world, Motion(figure_arr.translations, figure_arr.local_rotations,
+                                                         figure_arr.world, frames.tolist()),
+                           figure_arr.skel.parents, bake)
         for camera in scene.cameras:
             _camera(layer, top, camera, scene)
 
