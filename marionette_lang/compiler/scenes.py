@@ -224,8 +224,10 @@ class Scenes:
                 ok = ok and value is not None
                 facing = value if value is not None else 0.0
             elif part.data in ("play", "walk", "take"):
-                read = {"play": self._play, "walk": self.motion.walk, "take": self.takes.take}[part.data]
-                source = read(path, part, name, body, fps)
+                if part.data == "take":  # a recording performed in context plays where it was: its scene's name
+                    source = self.takes.take(path, part, name, body, fps, scene=scene.name)
+                else:
+                    source = (self._play if part.data == "play" else self.motion.walk)(path, part, name, body, fps)
                 layered = None if source is None else with_layer(self.diags, path, part, source)
                 ok = ok and layered is not None
                 if layered is not None:

@@ -22,7 +22,7 @@ from marionette_lang.compiler.motion import MotionSources
 from marionette_lang.compiler.syntax import child, span
 from marionette_lang.compiler.trackers import Trackers
 from marionette_lang.core.diagnostics import Diagnostics, Span
-from marionette_lang.core.ir import Body, Layer, RecordingError, RecordingProcessor, Samples, Tracker
+from marionette_lang.core.ir import Body, Layer, RecordedAt, RecordingError, RecordingProcessor, Samples, Tracker
 from marionette_lang.core.names import did_you_mean
 
 RECORDING = ".mtake"  # what `marionette record` writes
@@ -39,7 +39,7 @@ class TrackedTakes:
         self.checker = Trackers(bodies, diags)
         self._trackers: dict[str, Tracker | None] = {}
 
-    def take(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
+    def take(self, path: str, part: Tree, figure: str, body: Body, fps: float, scene: str = "") -> Samples | None:
         tok = part.children[0]
         assert isinstance(tok, Token)
         label, where = str(tok)[1:-1], span(path, tok)
@@ -65,7 +65,7 @@ class TrackedTakes:
         tracker = self._tracker(path, via.children[0], figure, body, markers)
         if tracker is None or start is None or offset is None:
             return None
-        return self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where)
+        return self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where, (scene, figure))
 
     def _tracker(self, path: str, name_tok: Token, figure: str, body: Body, markers: bool) -> Tracker | None:
         name, where = str(name_tok), span(path, name_tok)
@@ -99,7 +99,7 @@ class TrackedTakes:
         return tracker if own is None else tracker.bound_to(own, body)
 
     def _processed(self, path: str, part: Tree, label: str, suffix: str, tracker: Tracker, body: Body, start: int,
-                   offset: int, fps: float, where: Span) -> Samples | None:
+                   offset: int, fps: float, where: Span, here: tuple[str, str]) -> Samples | None:
         """Run the recording's processor, then sync, fill and check limits as for any take."""
         process = self.recordings.get(suffix)
         if process is None:
@@ -120,6 +120,12 @@ class TrackedTakes:
         angles, root_at, rate = result.angles, result.root_at, float(result.rate)
         assert angles.shape[1:] == (len(body.segments), 3) and root_at.shape == (len(angles), 3), "pipeline shapes"
         what = f"take `{label}`"
+        at = getattr(result, "recorded_at", None)  # a processor from before issue 16 gives none
+        if at is not None and child(part, "take_offset") is None and child(part, "start_at") is None:
+            placed = self._in_sync(at, here, what, len(angles), rate, fps, where)
+            if placed is None:
+                return None
+            start, offset = placed
         skip = self.motion.skip(path, part, offset, what, len(angles), rate, fps)
         if skip is None:
             return None
@@ -133,6 +139,27 @@ class TrackedTakes:
         bound = {0, *(g.segment for g in tracker.groups), *(d.segment for d in tracker.derived),
                  *(m.segment for m in tracker.markers)}  # what the tracker binds, and the root it places
         return Samples("take", label, start, rate / fps, held, root_at, span(path, part), Layer(tuple(sorted(bound))))
+
+    def _in_sync(self, at: RecordedAt, here: tuple[str, str], what: str, samples: int, rate: float, fps: float,
+                 where: Span) -> tuple[int, int] | None:
+        """(start, offset) that play a take performed in context where it was performed: its first
+        sample at the scene frame the recorder wrote (at this scene's fps), frames before 0 skipped.
+        Recorded for another scene or figure, it plays from frame 0 with W129 (docs/takes.md)."""
+        if (at.scene, at.figure) != here:
+            self.diags.warning("W129", f"{what} was performed as figure `{at.figure}` of scene `{at.scene}`, not "
+                               f"`{here[1]}` of `{here[0]}`: its recorded start (scene frame {at.frame}) does not "
+                               "apply, so it plays from frame 0", where, "write `from N` or `offset N` to place it "
+                               f"by hand (`from {max(at.frame, 0)}` is where it was performed)")
+            return 0, 0
+        first = round(at.frame * fps / at.fps)
+        if first >= 0:
+            return first, 0
+        if -first * rate / fps > samples - 1 + 1e-9:
+            self.diags.error("E124", f"{what} ends {(samples - 1) / rate:g}s after its first frame, within the "
+                             f"count-in: it was stopped before scene frame 0, where it was to begin", where,
+                             "record it again and perform past the count-in, or write `offset 0` to play it anyway")
+            return None
+        return 0, -first
 
     @staticmethod
     def _class_of(tree: Tree) -> str:

@@ -359,6 +359,18 @@ class RecordingError(ValueError):
     """A recording that cannot be processed; the message is one line for the user."""
 
 
+@dataclass(frozen=True)
+class RecordedAt:
+    """Where a take was performed in context (`marionette record --scene`): the scene and figure,
+    and the scene frame of its first sample at the scene's fps then, so that `take ... via`
+    plays it where it was performed (docs/takes.md, "In sync")."""
+
+    scene: str
+    figure: str
+    frame: int  # scene frame of the take's first sample; negative within a count-in before frame 0
+    fps: float  # the scene's fps when it was recorded
+
+
 class Recorded(Protocol):
     """What a recording's processor gives back: angles at the recording's own rate."""
 
@@ -366,6 +378,7 @@ class Recorded(Protocol):
     root_at: np.ndarray  # (F, 3) metres
     rate: float  # Hz
     warnings: tuple[str, ...]  # one line each, shown as W122
+    recorded_at: RecordedAt | None  # None: a take recorded out of context (or a lab's file)
 
 
 # `take "FILE" via TRACKER`: the recording at FILE, the tracker worn and the figure's body, solved.

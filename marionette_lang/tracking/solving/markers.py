@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from marionette_lang.core.inputs import InputError, read_bounded
-from marionette_lang.core.ir import Body, RecordingError, Tracker
+from marionette_lang.core.ir import Body, RecordedAt, RecordingError, Tracker
 from marionette_lang.core.names import label_key
 from marionette_lang.core.take import Take
 from marionette_lang.runtime.solve.whole_body import MarkerFit, Markers, fit_markers
@@ -36,6 +36,7 @@ class MarkerRecording:
     fit: MarkerFit
     markers: Markers
     observed: np.ndarray  # (F, M, 3) metres, NaN where unseen
+    recorded_at: RecordedAt | None = None  # a lab's file is never recorded in a scene
 
 
 def read_points(path: Path) -> Take:

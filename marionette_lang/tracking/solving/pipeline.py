@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from marionette_lang.core.ir import AXES, Body, RecordingError, Tracker
+from marionette_lang.core.ir import AXES, Body, RecordedAt, RecordingError, Tracker
 from marionette_lang.core.names import did_you_mean
 from marionette_lang.runtime.curves import hold_limits
 from marionette_lang.runtime.solve import solve
@@ -63,6 +63,7 @@ class Processed:
     fill: FillReport
     warnings: tuple[str, ...]
     observed: np.ndarray  # (F, G, 3) each LED group's point as the last pass measured it, unfiltered, NaN unseen
+    recorded_at: RecordedAt | None = None  # where the take was performed in context (its header's `sync`)
 
 
 def regular(batch: FrameBatch) -> tuple[np.ndarray, np.ndarray, int]:
@@ -272,15 +273,21 @@ def read_rig(tracker: Tracker) -> Rig:
 
 def process_take(path: Path | str, tracker: Tracker, body: Body, rig: Rig | None = None) -> Processed:
     """A recorded `.mtake` through the whole pipeline (`marionette solve`, `take ... via TRACKER`)."""
+    from dataclasses import replace
+
     from marionette_lang.tracking.wire.mtake import MtakeError, read_mtake
+    from marionette_lang.tracking.wire.sync import recorded_at
 
     try:
         take = read_mtake(path)
+        at, unread = recorded_at(take.header, str(path))
     except MtakeError as exc:
         raise PipelineError(str(exc)) from None
     codes, _, lost = regular(take.frames)
     rate = tracker.rate or float(take.header.get("rate") or 0) or _rate_from_times(take.frames)
-    out = process(codes, rate, tracker, body, rig or read_rig(tracker), lost=lost)
+    out = replace(process(codes, rate, tracker, body, rig or read_rig(tracker), lost=lost), recorded_at=at)
+    if unread:
+        out = _with_warning(out, f"{path}: {unread}")
     if take.report.problem:
         return _with_warning(out, f"{path}: read up to the damage ({take.report.problem})")
     return out

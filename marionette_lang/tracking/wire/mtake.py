@@ -281,6 +281,7 @@ _NUMBER = (int, float)
 _HEADER_FIELDS: dict[str, type | tuple[type, ...]] = {
     "format": str, "created": str, "port": str, "baud": int, "tracker": str, "start_time": _NUMBER,
     "scene_file": str, "scene": str, "figure": str, "rate": _NUMBER,
+    "sync": dict,  # the take's place in its scene; its fields are read by tracking.wire.sync
 }
 _NOTE_FIELDS: dict[str, type | tuple[type, ...]] = {
     "what": str, "time": _NUMBER, "at_byte": int, "message": str, "after_seconds": _NUMBER, "stats": dict,
