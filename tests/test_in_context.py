@@ -172,7 +172,7 @@ def test_compiled_with_no_offset_the_take_lines_up_with_the_truth(session: Sessi
           + ", ".join(f"{s:+d}: {1000 * e:.1f} mm" for s, e in error.items()))
     assert len(frames) >= 60
     assert min(error, key=error.get) in (-1, 0, 1)  # lined up within one frame
-    assert error[0] <= 0.005 and error[0] < min(error[-3], error[3]) / 2  # and a shift shows
+    assert error[0] <= 0.005 and error[0] < min(error[-1], error[1]) / 4  # a frame either way shows
 
 
 def test_the_headless_preview_wrote_frames_in_step_with_the_take(session: Session) -> None:
@@ -276,7 +276,7 @@ def test_the_window_follows_the_take_and_shows_the_count_in(session: Session, mo
         window.set_frame(40)  # a scrub: undone at the next event
         window.play()  # the window's own clock is stopped: the take's runs the scene
         clock.feed(np.array([500 + 4 * 45]))
-        assert context.update() and window.frame == 15 and not window.playing
+        assert context.update() and window.frame == 25 and not window.playing  # -20 + 45
         assert context.caption() == "REC wendy"
         assert context.text.GetText(context.text.UpperEdge) == "REC wendy"
         clock.feed(np.array([500 + 4 * 500]))

@@ -424,7 +424,8 @@ def test_record_with_a_scene_solves_live_and_loses_nothing(setup: Setup, pty_pai
     take = read_mtake(out)
     assert take.raw == setup.data and take.events == [] and take.report.problem == ""  # every byte, as sent
     assert (take.header["scene"], take.header["figure"]) == ("walking", "ann")
-    line = r"occluded, live \d+\.\d Hz(, \d+\.\d ms a frame)?, lag 4\.\d frames(, \d+ skipped)?, stopped"
+    line = (r"occluded, live \d+\.\d Hz(, \d+\.\d ms a frame)?, lag 4\.\d frames(, \d+ skipped)?, scene frame -?\d+, "
+            "stopped")
     assert re.search(line, err), err  # the status line's live part
     solved = re.search(r"live: (\d+) frames solved onto `ann` \((\d+) skipped to keep up, (\d+) failed\), "
                        r"(\d+\.\d) ms a frame", err)
@@ -436,8 +437,10 @@ def test_record_with_a_scene_solves_live_and_loses_nothing(setup: Setup, pty_pai
 @pytest.mark.parametrize(("extra", "code", "message"), [
     (["--scene", "nowhere"], 1, "unknown scene `nowhere`"),
     (["--scene", "walking", "--figure", "bob2"], 1, "has no figure `bob2` of class human"),
-    (["--preview"], 2, "--preview and --figure need --scene NAME"),
-    (["--scene", "walking", "--preview"], 2, "cannot open a window"),
+    (["--preview"], 2, "--preview, --figure and --from need --scene NAME"),
+    (["--scene", "walking", "--preview-dir", "shots"], 2, "--preview-dir needs --preview"),
+    (["--scene", "walking", "--from", "41"], 1, "--from 41 is outside scene `walking`'s frames 0..40"),
+    (["--scene", "walking", "--preview", "--preview-dir", "no/such/shots"], 1, "cannot make --preview-dir"),
 ])
 def test_record_refuses_what_it_cannot_do_before_it_starts(setup: Setup, tmp_path: Path, extra: list[str],
                                                            code: int, message: str) -> None:
@@ -541,7 +544,7 @@ def test_with_preview_the_take_records_on_a_thread_until_the_window_closes(setup
 
     monkeypatch.setattr(window, "show", watch)
     try:
-        summary = _previewed(window, setup.figure, take, lambda: record(
+        summary = _previewed(window, setup.figure, take, None, lambda: record(
             port, out, "suit", stop=stop, on_frames=take.feed, live=take, status=status), stop)
     finally:
         take.stop(PATIENCE)

@@ -33,17 +33,23 @@ class InContext:
         self.shown = ""
         window.plotter.iren.add_observer("TimerEvent", self.update)
 
-    def caption(self) -> str:
-        if self.clock.frame is None:
+    def caption(self, k: int | None = None) -> str:
+        """What the centre says at take frame k (the newest by default)."""
+        k = self.clock.take_frame if k is None else k
+        if k is None:
             return "waiting for the tracker"
-        left = math.ceil(self.clock.counting - 1e-9)
+        left = math.ceil(self.clock.counting_at(k) - 1e-9)
         return f"{left}" if left > 0 else f"REC {self.clock.figure}"
 
     def update(self, *_args: object) -> bool:
-        """Follow the take's clock; True when the frame or the caption changed."""
+        """The timer's event: follow the take's newest frame."""
+        return self.show(self.clock.take_frame)
+
+    def show(self, k: int | None) -> bool:
+        """The scene at take frame k; True when the frame or the caption changed."""
         if self.window.playing:  # the window's own clock (space, the play button) would fight the take's
             self.window.pause()
-        caption, frame = self.caption(), self.clock.frame
+        caption, frame = self.caption(k), self.clock.frame_of(k)
         target = None if frame is None else math.floor(frame + 1e-9)
         moved = target is not None and min(max(target, self.window.scene.start), self.window.scene.end) != \
             self.window.frame
@@ -81,14 +87,17 @@ class PreviewFrames:
         from marionette_lang.preview.images import ImageWriteError, write_image
 
         self.live.update()
-        self.context.update()
+        self.context.show(k)  # this k throughout: the clock moves on meanwhile
         target = self.folder / FRAME_NAME.format(k)
         try:
             self.window.plotter.render()
             pixels = self.window.screenshot()[:, :, :3]
-            write_image(target, pixels, {"marionette:scene": self.clock.scene, "marionette:take_frame": k,
-                                         "marionette:scene_frame": self.window.frame,
-                                         "marionette:count_in": float(self.clock.counting)})
+            # as text: PNG keeps only text chunks (an int attribute is dropped without a word)
+            write_image(target, pixels, {
+                "ImageDescription": f"scene {self.clock.scene}, frame {self.window.frame}: take frame {k}",
+                "marionette:scene": self.clock.scene, "marionette:take_frame": str(k),
+                "marionette:scene_frame": str(self.window.frame),
+                "marionette:count_in": f"{self.clock.counting_at(k):.3f}"})
         except (ImageWriteError, OSError, RuntimeError, ValueError) as exc:
             self.broken = True
             self.say(f"--preview: cannot write `{target}` ({exc}); recording on without the preview")

@@ -88,13 +88,19 @@ class SceneClock:
     @property
     def frame(self) -> float | None:
         """The scene frame of the newest take frame (None before the take's first)."""
-        k = self.take_frame
+        return self.frame_of(self.take_frame)
+
+    def frame_of(self, k: int | None) -> float | None:
+        """The scene frame of take frame k."""
         return None if k is None else self.first + k * self.fps / self.rate
 
     @property
     def counting(self) -> float:
         """Seconds of count-in left (the whole count-in before the first frame, 0 once it is over)."""
-        frame = self.frame
+        return self.counting_at(self.take_frame)
+
+    def counting_at(self, k: int | None) -> float:
+        frame = self.frame_of(k)
         return self.count_in if frame is None else max((self.start - frame) / self.fps, 0.0)
 
     def messages(self) -> list[str]:
