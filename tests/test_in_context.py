@@ -270,6 +270,7 @@ def test_the_window_follows_the_take_and_shows_the_count_in(session: Session, mo
         assert context.update() and context.caption() == "waiting for the tracker"
         clock.feed(np.array([500]))
         assert context.update() and context.caption() == "1" and window.frame == 0  # pre-roll before frame 0
+        assert context.text.GetText(context.text.UpperEdge) == "1"
         clock.feed(np.array([500 + 4 * 25]))
         context.update()
         assert window.frame == 5 and context.caption() == "1"  # the pre-roll plays the scene's frames
@@ -278,7 +279,8 @@ def test_the_window_follows_the_take_and_shows_the_count_in(session: Session, mo
         clock.feed(np.array([500 + 4 * 45]))
         assert context.update() and window.frame == 25 and not window.playing  # -20 + 45
         assert context.caption() == "REC wendy"
-        assert context.text.GetText(context.text.UpperEdge) == "REC wendy"
+        assert context.rec.GetText(context.rec.LowerRight) == "REC wendy"
+        assert context.text.GetText(context.text.UpperEdge) == ""  # the count-in's large type is gone
         clock.feed(np.array([500 + 4 * 500]))
         context.update()
         assert window.frame == scene.end  # past the end: held there

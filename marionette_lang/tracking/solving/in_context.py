@@ -18,7 +18,8 @@ from marionette_lang.tracking.wire.sync import SceneClock
 
 FRAMES_RATE = 2.0  # offscreen frames a second: enough to check a take by, little of the CPUs the solve needs
 FRAMES_SIZE = (480, 360)
-FRAME_NAME = "frame.{:06d}.png"  # numbered by take frame, so the folder sorts in time
+FRAME_NAME = "frame.{:06d}.png"
+REC_COLOUR = (1.0, 0.35, 0.3)  # numbered by take frame, so the folder sorts in time
 
 
 class InContext:
@@ -28,8 +29,11 @@ class InContext:
 
     def __init__(self, window: Any, clock: SceneClock):
         self.window, self.clock = window, clock
-        self.text = window.plotter.add_text("", position="upper_edge", font_size=28, color=LIVE_COLOUR,
-                                            font="courier", name="count-in")
+        plotter = window.plotter
+        self.text = plotter.add_text("", position="upper_edge", font_size=28, color=LIVE_COLOUR, font="courier",
+                                     name="count-in")  # the seconds left, large
+        self.rec = plotter.add_text("", position="lower_right", font_size=11, color=REC_COLOUR, font="courier",
+                                    name="rec")  # then, small and out of the way
         self.shown = ""
         window.plotter.iren.add_observer("TimerEvent", self.update)
 
@@ -57,7 +61,9 @@ class InContext:
             self.window.set_frame(target)
         changed = caption != self.shown
         if changed:
-            self.text.set_text("upper_edge", caption)
+            counting = caption.isdigit() or k is None
+            self.text.set_text("upper_edge", caption if counting else "")
+            self.rec.set_text("lower_right", "" if counting else caption)
             self.shown = caption
             self.window.plotter.render()
         return moved or changed
