@@ -51,8 +51,8 @@ def arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from marionette_lang.core.take import Take, save_take
-    from marionette_lang.tracking.solving.pipeline import PipelineError, process_take, species_body
+    from marionette_lang.core.take import save_take
+    from marionette_lang.tracking.solving.pipeline import PipelineError, process_take, solved_take, species_body
 
     takes: list[Path] = args.take
     if len(takes) > 1 or on_farm(args):
@@ -83,9 +83,8 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INPUT_ERROR
     for text in out.warnings:
         print(f"{args.take}: warning: {text}", file=sys.stderr)
-    save_take(args.output, Take("angles", out.rate, body.names, body.class_name, out.angles, out.root_at,
-                                source=f"marionette solve {Path(args.take).name} --tracker {tracker.name}",
-                                meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
+    save_take(args.output, solved_take(out, tracker, body, f"marionette solve {Path(args.take).name} --tracker "
+                                       f"{tracker.name}"))
     print(f"wrote {args.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames filled, "
           f"{out.seen:.0%} of group samples seen", file=sys.stderr)
     if args.report:

@@ -20,7 +20,7 @@ SETTINGS = {
     "species_decl": {"stature", "scale", "default_radius"},
     "script_decl": {"fps"},
     "scene_decl": {"fps", "frames"},
-    "tracker_decl": {"calibration", "rate", "lowpass"},
+    "tracker_decl": {"calibration", "rate", "lowpass", "ids"},
 }
 ATTRS = {"parent", "length", "radius", "rest_at", "lock"}
 

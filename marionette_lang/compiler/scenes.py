@@ -88,6 +88,7 @@ class Scenes:
     # -- scenes ---------------------------------------------------------------------------
     def scene(self, decl: Decl) -> Scene | None:
         path, tree = decl.path, decl.tree
+        self.takes.performers.scene()
         fps = DEFAULT_FPS
         frames: tuple[int, int] | None = None
         figures: list[Figure] = []

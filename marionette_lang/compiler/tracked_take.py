@@ -19,6 +19,7 @@ from lark import Token, Tree
 from marionette_lang.compiler.bodies import Bodies
 from marionette_lang.compiler.declarations import Table
 from marionette_lang.compiler.motion import MotionSources
+from marionette_lang.compiler.performers import Performers
 from marionette_lang.compiler.syntax import child, span
 from marionette_lang.compiler.trackers import Trackers
 from marionette_lang.core.diagnostics import Diagnostics, Span
@@ -38,6 +39,7 @@ class TrackedTakes:
         # checking one again here reports nothing new and keeps the program's wiring as it is.
         self.checker = Trackers(bodies, diags)
         self._trackers: dict[str, Tracker | None] = {}
+        self.performers = Performers(diags)  # several garments on one recording (issue 16)
 
     def take(self, path: str, part: Tree, figure: str, body: Body, fps: float) -> Samples | None:
         tok = part.children[0]
@@ -64,6 +66,9 @@ class TrackedTakes:
             return None
         tracker = self._tracker(path, via.children[0], figure, body, markers)
         if tracker is None or start is None or offset is None:
+            return None
+        if not markers and not self.performers.wear(Path(path).parent / label, tracker, figure,
+                                                    span(path, via.children[0])):
             return None
         return self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where)
 
@@ -130,11 +135,31 @@ class TrackedTakes:
         held = self.motion.within_limits(angles, body, what, where, start, rate / fps)
         if held is None:
             return None
-        bound = {0, *(g.segment for g in tracker.groups), *(d.segment for d in tracker.derived),
-                 *(m.segment for m in tracker.markers)}  # what the tracker binds, and the root it places
-        return Samples("take", label, start, rate / fps, held, root_at, span(path, part), Layer(tuple(sorted(bound))))
+        return Samples("take", label, start, rate / fps, held, root_at, span(path, part),
+                       Layer(driven_segments(tracker, body)))
 
     @staticmethod
     def _class_of(tree: Tree) -> str:
         target = child(tree, "target")
         return str(target.children[0]) if target is not None else ""
+
+
+def driven_segments(tracker: Tracker, body: Body) -> tuple[int, ...]:
+    """What a take via `tracker` drives: the segments it binds, and the root when it places the root
+    (a point on the root or on a zero-length segment at its origin, std.human's center hip). A
+    garment of part of the body (the arms) leaves the root, and so the figure's place, to the layers
+    below it (docs/motion.md, "What a source drives")."""
+    bound = {g.segment for g in tracker.groups} | {d.segment for d in tracker.derived} | \
+        {m.segment for m in tracker.markers}
+    return tuple(sorted(bound | ({0} if places_root(body, bound) else set())))
+
+
+def places_root(body: Body, bound: set[int]) -> bool:
+    """Whether points on segments `bound` place the root: one on the root itself or on a zero-length
+    segment sharing its origin (the per-segment solve's rule, tracking.solving.sparse)."""
+    for s in bound:
+        while s > 0 and body.segments[s].length == 0:
+            s = body.segments[s].parent
+        if s == 0:
+            return True
+    return False

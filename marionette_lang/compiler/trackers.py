@@ -40,11 +40,12 @@ class Trackers:
         if body is None:
             return None
         calibration, rate, lowpass, up = "", None, None, "z"
+        block = next((self._block(path, t) for t in subtrees(tree) if t.data == "ids"), None)
+        ok = block is not False
         groups: list[LedGroup] = []
         derived: list[Derived] = []
         owner: dict[int, int] = {}  # LED id -> line of the group that has it
         bound: set[int] = set()  # segments with a point
-        ok = True
         for item in subtrees(tree):
             if item.data == "calibration":
                 calibration = str(item.children[0])[1:-1]
@@ -61,7 +62,7 @@ class Trackers:
                 lowpass = self._filter(path, item)
                 ok = ok and lowpass is not None
             elif item.data == "led":
-                group = self._group(path, item, body, owner)
+                group = self._group(path, item, body, owner, block if isinstance(block, tuple) else None)
                 if group is not None and group.segment in bound:
                     self.diags.error("E098", f"`{body.names[group.segment]}` already has an LED group",
                                      span(path, tokens(item)[-1]), "list all of a segment's LEDs in one group")
@@ -86,7 +87,27 @@ class Trackers:
         if not ok or markers is None:
             return None
         return Tracker(decl.name, body.class_name, calibration, path, rate, lowpass, tuple(groups), tuple(derived),
-                       decl.span, markers, up)
+                       decl.span, markers, up, block if isinstance(block, tuple) else None)
+
+    def _block(self, path: str, item: Tree) -> tuple[int, int] | bool:
+        """`ids A..B`: the garment's block of LED ids on a stream shared with other performers (issue 16);
+        False after an error."""
+        ends = []
+        for tok in item.children:
+            assert isinstance(tok, Token)
+            value = units.token_quantity(path, tok, units.COUNT, self.diags)
+            if value is None:
+                return False
+            if not 0 <= int(value) <= MAX_LED:
+                self.diags.error("E170", f"LED id {int(value)} is outside 0..{MAX_LED}", span(path, tok),
+                                 "the tracker's wire protocol carries 7-bit LED ids")
+                return False
+            ends.append(int(value))
+        if ends[1] < ends[0]:
+            self.diags.error("E170", f"ids {ends[0]}..{ends[1]} end before they start", span(path, item),
+                             f"write `ids {ends[1]}..{ends[0]}`")
+            return False
+        return ends[0], ends[1]
 
     def _markers(self, path: str, items: list[Tree], body: Body) -> tuple[Marker, ...] | None:
         """The marker set: each name and each file label once (labels compared as they are matched,
@@ -155,7 +176,8 @@ class Trackers:
             return None
         return body.index(str(tok))
 
-    def _group(self, path: str, item: Tree, body: Body, owner: dict[int, int]) -> LedGroup | None:
+    def _group(self, path: str, item: Tree, body: Body, owner: dict[int, int],
+               block: tuple[int, int] | None) -> LedGroup | None:
         *ids, seg_tok = tokens(item)
         segment = self._segment(path, seg_tok, body)
         out: list[int] = []
@@ -167,6 +189,11 @@ class Trackers:
             if not 0 <= led <= MAX_LED:
                 self.diags.error("E098", f"LED id {led} is outside 0..{MAX_LED}", span(path, tok),
                                  "the tracker's wire protocol carries 7-bit LED ids")
+                return None
+            if block is not None and not block[0] <= led <= block[1]:
+                self.diags.error("E170", f"LED {led} is outside the tracker's `ids {block[0]}..{block[1]}`",
+                                 span(path, tok), "a garment sends only the ids of its block: renumber the LED, "
+                                 "or widen `ids`")
                 return None
             if led in owner:
                 self.diags.error("E098", f"LED {led} is already in the group on line {owner[led]}", span(path, tok),

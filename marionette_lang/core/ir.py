@@ -329,6 +329,14 @@ class Tracker:
     span: Span
     markers: tuple[Marker, ...] = ()  # a marker set (issue 14), for C3D and TRC takes
     up: str = "z"  # the lab's up axis in those files: "z" (Vicon, Qualisys) or "y" (OpenSim's TRC)
+    id_range: tuple[int, int] | None = None  # `ids A..B` (issue 16): the garment's block on a shared stream
+
+    @property
+    def led_ids(self) -> frozenset[int]:
+        """The LED ids the garment claims on a stream: its `ids A..B` block, else the ids its groups bind."""
+        if self.id_range is not None:
+            return frozenset(range(self.id_range[0], self.id_range[1] + 1))
+        return frozenset(i for g in self.groups for i in g.ids)
 
     def bound_to(self, own: Body, body: Body) -> Tracker:
         """A tracker names segments of its class (`own`); a figure of a class extending it may order

@@ -20,7 +20,7 @@ KEYWORDS: dict[TokenType, tuple[str, ...]] = {
               "lock", "unless", "fps", "key", "then", "interpolate", "ease", "calibration", "rate", "filter", "led",
               "derive", "frames", "facing", "play", "from", "walk", "take", "via", "offset", "viewbox", "globe",
               "look", "lon", "lat", "marker", "on", "weight", "label", "up", "add", "blend", "around", "follow",
-              "frame", "all"),
+              "frame", "all", "ids"),
 }
 
 # The TextMate scope of each token (".marionette" is appended); Whitespace has none.

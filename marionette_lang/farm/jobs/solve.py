@@ -29,7 +29,7 @@ class SolveTake:
     def __call__(self, staged: Path) -> Outcome:
         from marionette_lang.compiler import compile_path
         from marionette_lang.core.ir import RecordingError
-        from marionette_lang.core.take import Take, save_take
+        from marionette_lang.core.take import save_take
         from marionette_lang.tracking import RECORDINGS
         from marionette_lang.tracking.solving.pipeline import PipelineError, named_tracker, species_body
 
@@ -47,13 +47,12 @@ class SolveTake:
         try:
             if take.suffix.lower() in MARKER_FILES:
                 return self._markers(take, tracker, body, staged, source)
-            from marionette_lang.tracking.solving.pipeline import process_take
+            from marionette_lang.tracking.solving.pipeline import process_take, solved_take
 
             out = process_take(take, tracker, body)
         except (PipelineError, RecordingError) as exc:
             raise TaskFailed(f"{take}: error: {exc}") from None
-        save_take(staged, Take("angles", out.rate, body.names, body.class_name, out.angles, out.root_at,
-                               source=source, meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"}))
+        save_take(staged, solved_take(out, tracker, body, source))
         return Outcome((*(f"{take}: warning: {w}" for w in out.warnings),
                         f"wrote {self.output}: {len(out.angles)} frames at {out.rate:g} Hz, {out.lost} lost frames "
                         f"filled, {out.seen:.0%} of group samples seen"))

@@ -34,11 +34,12 @@ from marionette_lang.tracking.solving.groups import (
     pose,
     world_offsets,
 )
-from marionette_lang.tracking.solving.sparse import fit_garment, sparse
+from marionette_lang.tracking.solving.sparse import fit_garment, partial, sparse
 from marionette_lang.tracking.wire.decode import FrameBatch
 
 if TYPE_CHECKING:
     from marionette_lang.core.ir import Program
+    from marionette_lang.core.take import Take
 
 MAX_FRAMES = 4_000_000  # about 9 hours at 120 Hz: a longer span of frame numbers is damage, not a take
 NOTICE = np.radians(2.0)  # a solved angle held further than this to its limit is reported
@@ -113,8 +114,9 @@ def _bend_axis(body: Body, s: int) -> str:
 def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: Rig, *,
             passes: int = PASSES, lost: int = 0, whole_body: bool | None = None) -> Processed:
     """(F, C, 128, 2) codes at `rate` Hz to a solved take (see the module docstring). `whole_body`
-    None decides by the garment (tracking.solving.sparse); False keeps the per-segment solve, as
-    bench row 5a measures it, True fits every garment as one body."""
+    None decides by the garment (tracking.solving.sparse; a partial one, binding no group that places
+    the root, keeps the per-segment solve); False keeps the per-segment solve, as bench row 5a
+    measures it, True fits every garment as one body."""
     if len(rig.cameras) != codes.shape[1]:
         raise PipelineError(f"the take has {codes.shape[1]} cameras, the rig {len(rig.cameras)}")
     wear = layout(tracker, body)
@@ -128,7 +130,9 @@ def process(codes: np.ndarray, rate: float, tracker: Tracker, body: Body, rig: R
     radius = np.array([s.radius for s in body.segments])
     offsets = facing_offsets(leds, wear, radius, np.array([c.position for c in rig.cameras]))
     rest = pose(body, np.array([s.rest for s in body.segments])[None], np.array(body.root_at, float)[None])[1]
-    if sparse(tracker, body) if whole_body is None else whole_body:  # the per-segment solve would guess
+    if whole_body is None:  # the per-segment solve would guess; a partial garment's guess is the rest pose
+        whole_body = bool(sparse(tracker, body)) and not partial(tracker, body)
+    if whole_body:
         angles, root_at = fit_garment(tracker, wear, body, leds, rate)
         hidden, points, report = _grouped(leds, wear, angles, root_at, rest, tracker, body, (names, model), rate)
         if hidden.any():  # fitted again, with the gap filler's points for the groups wholly hidden
@@ -284,6 +288,18 @@ def process_take(path: Path | str, tracker: Tracker, body: Body, rig: Rig | None
     if take.report.problem:
         return _with_warning(out, f"{path}: read up to the damage ({take.report.problem})")
     return out
+
+
+def solved_take(out: Processed, tracker: Tracker, body: Body, source: str) -> Take:
+    """The angles take `solve` writes: the segments a take via the tracker drives (a garment of part of
+    the body names only its own, so `take "arms.npz"` over a walk drives only the arms, as the
+    `.mtake` via the tracker does), at the take's own rate."""
+    from marionette_lang.compiler.tracked_take import driven_segments
+    from marionette_lang.core.take import Take
+
+    drives = list(driven_segments(tracker, body))
+    return Take("angles", out.rate, tuple(body.names[s] for s in drives), body.class_name, out.angles[:, drives],
+                out.root_at, source=source, meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"})
 
 
 def _rate_from_times(batch: FrameBatch) -> float:

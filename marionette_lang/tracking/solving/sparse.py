@@ -62,6 +62,13 @@ def sparse(tracker: Tracker, body: Body) -> tuple[str, ...]:
     return tuple(reasons)
 
 
+def partial(tracker: Tracker, body: Body) -> bool:
+    """A garment of part of the body (issue 16): no group places the root. Its take drives only the
+    segments it binds, so the per-segment solve measures them from the rest of the body at rest, as
+    the layers below will move it (docs/solving-takes.md, "A take of part of the body")."""
+    return not _root_placed(body, {g.segment for g in tracker.groups} | {d.segment for d in tracker.derived})
+
+
 def _root_placed(body: Body, marked: set[int]) -> bool:
     """The per-segment solve takes the root's place from a group on the root or on a zero-length
     segment that shares its origin (std.human's center hip belt)."""
