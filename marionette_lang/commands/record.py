@@ -27,7 +27,9 @@ def arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, metavar="FILE", help="the scene file the take is for (stored in the header)")
     p.add_argument("--port", required=True, metavar="URL",
                    help="a device (/dev/ttyUSB0) or any pyserial URL (socket://host:port, rfc2217://...)")
-    p.add_argument("--tracker", required=True, metavar="NAME", help="the tracker's name, stored in the header")
+    p.add_argument("--tracker", required=True, metavar="NAME", action="append",
+                   help="the tracker's name, stored in the header; once per garment when several performers share "
+                        "the stream (with --scene, the first is solved live)")
     p.add_argument("--out", "-o", required=True, type=Path, metavar="TAKE.mtake")
     p.add_argument("--baud", type=int, default=BAUD, help=f"line rate (default {BAUD})")
     p.add_argument("--no-reconnect", dest="reconnect", action="store_false",
@@ -68,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
 
     def recording() -> RecordSummary:
-        return record(args.port, args.out, args.tracker, baud=args.baud, reconnect=args.reconnect, stop=stop,
+        return record(args.port, args.out, " ".join(args.tracker), baud=args.baud, reconnect=args.reconnect, stop=stop,
                       header=header, on_frames=None if take is None else take.feed, live=take)
 
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -122,7 +124,7 @@ def _live(args: argparse.Namespace) -> tuple[Any, Any, Any] | int:
         return Exit.INPUT_ERROR
     scene = program.scene(args.scene)
     try:
-        tracker, own = named_tracker(program, args.tracker)
+        tracker, own = named_tracker(program, args.tracker[0])
     except PipelineError as exc:
         print(f"{args.file}: error: {exc} (for --scene)", file=sys.stderr)
         return Exit.INPUT_ERROR

@@ -9,9 +9,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from marionette_lang.commands.options import force, refused
 from marionette_lang.core.exits import Exit
+
+if TYPE_CHECKING:
+    from marionette_lang.core.ir import Program, Scene
+    from marionette_lang.tracking.simulator.simulate import Truth
 
 NAME = "simulate"
 HELP = "film a figure with the virtual rig and send the tracker protocol"
@@ -35,8 +40,9 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("file", type=Path, metavar="FILE", nargs="?")
     parser.add_argument("--scene", metavar="NAME")
     parser.add_argument("--figure", metavar="NAME")
-    parser.add_argument("--tracker", metavar="NAME", help="wear this tracker's garment: its LED groups and ids "
-                        "(default: the built-in garment, docs/simulate.md)")
+    parser.add_argument("--tracker", metavar="[FIGURE=]NAME", action="append",
+                        help="wear this tracker's garment: its LED groups and ids (default: the built-in garment, "
+                        "docs/simulate.md); FIGURE=NAME, once per figure, films several performers at once")
     parser.add_argument("--port", required=True, metavar="URL",
                         help="pyserial URL: a device path, socket://, loop://")
     parser.add_argument("--rate", type=_rate, default=120.0, metavar="HZ", help="frames a second (default 120Hz)")
@@ -50,6 +56,28 @@ def arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true", help="write everything at once, without real-time pacing")
     parser.add_argument("--clamp", action="store_true", help="clamp out-of-limit angles with a warning")
     force(parser)
+
+
+def _performers(args: argparse.Namespace, program: Program, scene: Scene,
+                trackers: list[str]) -> tuple[bytes, dict[str, Truth]]:
+    """`--tracker FIGURE=NAME` for each performer: every figure filmed at once, each in its garment
+    (tracking.simulator.performers); ValueError for a malformed option or a figure named twice."""
+    from marionette_lang.tracking.simulator.performers import simulate_performers
+    from marionette_lang.tracking.simulator.simulate import pick_figure, tracker_garment
+
+    if args.figure is not None:
+        raise ValueError("with several performers, name each figure in its `--tracker FIGURE=NAME`, not --figure")
+    cast, names = [], []
+    for option in trackers:
+        figure, _, name = option.partition("=")
+        if not figure or not name:
+            raise ValueError(f"--tracker {option}: with several performers, write FIGURE=TRACKER for each")
+        if figure in names:
+            raise ValueError(f"figure `{figure}` is given two --tracker options")
+        names.append(figure)
+        cast.append((pick_figure(scene, figure), tracker_garment(program, scene, figure, name)))
+    data, truths = simulate_performers(scene, cast, args.rate, args.noise, args.occlusion, args.dropout, args.seed)
+    return data, dict(zip(names, truths, strict=True))
 
 
 def truth_path(given: Path) -> Path:
@@ -70,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
         return Exit.INPUT_ERROR
     if args.grid:
         data, truth = grid_frames(args.rate, args.noise, args.dropout, args.seed, args.cycles)
+        truths = {"": truth}
     else:
         from marionette_lang.compiler import load_program
         from marionette_lang.core.diagnostics import Diagnostics
@@ -84,15 +113,21 @@ def run(args: argparse.Namespace) -> int:
         if loaded is None:
             return Exit.INPUT_ERROR
         program, scene = loaded
+        trackers = args.tracker or []
         try:
-            wear = None if args.tracker is None else tracker_garment(program, scene, args.figure, args.tracker)
-            data, truth = simulate_frames(scene, args.figure, args.rate, args.noise, args.occlusion, args.dropout,
-                                          args.seed, wear=wear)
+            if len(trackers) > 1 or any("=" in t for t in trackers):
+                data, truths = _performers(args, program, scene, trackers)
+            else:
+                wear = tracker_garment(program, scene, args.figure, trackers[0]) if trackers else None
+                data, truth = simulate_frames(scene, args.figure, args.rate, args.noise, args.occlusion,
+                                              args.dropout, args.seed, wear=wear)
+                truths = {"": truth}
         except ValueError as exc:
             print(f"error: {exc}")
             return Exit.INPUT_ERROR
     if truth_out is not None:
-        write_atomic(truth_out, truth.save)
+        for name, one in truths.items():  # several performers: OUT.FIGURE.npz each
+            write_atomic(truth_out.with_name(f"{truth_out.stem}.{name}.npz") if name else truth_out, one.save)
     try:
         port = serial.serial_for_url(args.port, baudrate=BAUD)
     except (serial.SerialException, ValueError) as exc:

@@ -124,6 +124,20 @@ def occluded(body: Body, world: np.ndarray, points: np.ndarray, eyes: np.ndarray
     parents = np.array([s.parent for s in body.segments])
     own = np.arange(len(parents))[None, :] == wear.segment[:, None]
     own |= parents[None, :] == wear.segment[:, None]  # the next segment starts at this LED's joint
+    return crossed(points, eyes, start, end, radius, own)
+
+
+def hidden_by(body: Body, world: np.ndarray, points: np.ndarray, eyes: np.ndarray) -> np.ndarray:
+    """(C, F, N) whether another figure's body (`body` posed by `world`) crosses each LED's line of sight
+    to camera c: performers sharing the rig hide each other's LEDs (issue 16)."""
+    start, end = segment_ends(body, world)
+    return crossed(points, eyes, start, end, np.array([s.radius for s in body.segments]) - SKIN)
+
+
+def crossed(points: np.ndarray, eyes: np.ndarray, start: np.ndarray, end: np.ndarray, radius: np.ndarray,
+            own: np.ndarray | None = None) -> np.ndarray:
+    """(C, F, N) whether a capsule (F, S) from `start` to `end` of `radius` (S,) crosses the line of sight
+    from LED n to camera c, leaving out the capsules `own` (N, S) marks, in batches of CHUNK frames."""
     out = np.empty((len(eyes), *points.shape[:2]), dtype=bool)
     for lo in range(0, len(points), CHUNK):
         part = slice(lo, lo + CHUNK)
@@ -132,7 +146,8 @@ def occluded(body: Body, world: np.ndarray, points: np.ndarray, eyes: np.ndarray
         sight = eye - p
         p = p + sight * (SKIN / np.linalg.norm(sight, axis=-1, keepdims=True))
         dist = segment_distance(p, eye, a, b)  # (C, f, N, S)
-        out[:, part] = ((dist < radius) & ~own).any(-1)
+        near = dist < radius
+        out[:, part] = (near if own is None else near & ~own).any(-1)
     return out
 
 

@@ -39,6 +39,7 @@ class Truth:
     segments: tuple[str, ...] = ()
     joint_paths: tuple[str, ...] = ()
     led_ids: np.ndarray | None = None  # (N,) the protocol id each LED was sent as (None: 0..N-1)
+    hidden_by_others: np.ndarray | None = None  # (C, F, N) hidden by another performer's body (issue 16)
 
     def save(self, path: Path | BinaryIO) -> None:
         """The truth file (docs/simulate.md): plain arrays, names as unicode arrays; `path` may be
@@ -49,7 +50,8 @@ class Truth:
                             joints=self.joints, angles=self.angles, leds=self.leds, led_segment=self.led_segment,
                             led_group=self.led_group, led_ids=ids, visible=self.visible, codes=self.codes,
                             segments=np.array(self.segments, dtype=str),
-                            joint_paths=np.array(self.joint_paths, dtype=str))
+                            joint_paths=np.array(self.joint_paths, dtype=str),
+                            **({} if self.hidden_by_others is None else {"hidden_by_others": self.hidden_by_others}))
 
 
 def tick_times(scene: Scene, rate: float, seconds: float | None = None) -> np.ndarray:
