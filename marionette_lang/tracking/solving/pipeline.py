@@ -291,13 +291,13 @@ def process_take(path: Path | str, tracker: Tracker, body: Body, rig: Rig | None
 
 
 def solved_take(out: Processed, tracker: Tracker, body: Body, source: str) -> Take:
-    """The angles take `solve` writes: the segments a take via the tracker drives (a garment of part of
-    the body names only its own, so `take "arms.npz"` over a walk drives only the arms, as the
-    `.mtake` via the tracker does), at the take's own rate."""
+    """The angles take `solve` writes, at the take's own rate: every segment, or for a garment of part
+    of the body (one that places no root) only the segments it binds, so `take "arms.npz"` over a
+    walk drives only the arms, as the `.mtake` via the tracker does."""
     from marionette_lang.compiler.tracked_take import driven_segments
     from marionette_lang.core.take import Take
 
-    drives = list(driven_segments(tracker, body))
+    drives = list(driven_segments(tracker, body)) if partial(tracker, body) else list(range(len(body.names)))
     return Take("angles", out.rate, tuple(body.names[s] for s in drives), body.class_name, out.angles[:, drives],
                 out.root_at, source=source, meta={"lost_frames": str(out.lost), "seen": f"{out.seen:.3f}"})
 
