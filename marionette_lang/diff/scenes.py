@@ -140,11 +140,17 @@ def tracker_changes(a: Tracker, b: Tracker, old: dict[str, Body], new: dict[str,
         if not close(va, vb):
             word = {"class_name": "for", "lowpass": "filter lowpass"}.get(name, name)
             lines.append(f"{word} {arrow(show(va), show(vb))}")
+    if a.id_range != b.id_range:  # the garment's block of LED ids (issue 16)
+        lines.append(f"ids {arrow(_block(a.id_range), _block(b.id_range))}")
     pairs = (("led", _leds(a, old), _leds(b, new)), ("derive", _derived(a, old), _derived(b, new)))
     for kind, items_a, items_b in pairs:
         lines += [f"{kind} {item}: removed" for item in sorted(items_a - items_b)]
         lines += [f"{kind} {item}: added" for item in sorted(items_b - items_a)]
     return lines
+
+
+def _block(ids: tuple[int, int] | None) -> str:
+    return "none" if ids is None else f"{ids[0]}..{ids[1]}"
 
 
 def _hz(value: float | None) -> str:
