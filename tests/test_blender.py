@@ -150,7 +150,8 @@ def _geometry(stage: Usd.Stage) -> list[Usd.Prim]:
     """Every figure's cloud and stick prims: the Points under its `Cloud` (each in its joint's
     Xform), and its `Sticks`."""
     return [p for fig in _figures(stage)
-            for p in [*(c for c in Usd.PrimRange(fig.GetChild("Cloud")) if c.IsA(UsdGeom.Points)), fig.GetChild("Sticks")]]
+            for p in [*(c for c in Usd.PrimRange(fig.GetChild("Cloud")) if c.IsA(UsdGeom.Points)),
+                      fig.GetChild("Sticks")]]
 
 
 @pytest.mark.parametrize("name", SOURCES)

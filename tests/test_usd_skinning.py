@@ -12,6 +12,7 @@ colours, normals) are checked on the file, against numbers this file works out f
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import subprocess
 import sys
@@ -306,7 +307,7 @@ def test_still_values_are_written_once(example: Example) -> None:
                 # each frame inside is that value; a sample inside differs from a neighbour.
                 authored = {t: op.Get(t) for t in times}
                 full = {}
-                for a, b in zip(times, times[1:]):
+                for a, b in itertools.pairwise(times):
                     assert b - a == 1 or authored[a] == authored[b], f"{op.GetAttr().GetPath()} {a}..{b}"
                     full.update({t: authored[a] for t in frames if a <= t < b})
                 full[times[-1]] = authored[times[-1]]
@@ -734,7 +735,8 @@ def test_figures_with_nothing_to_draw(tmp_path: Path, bake: bool) -> None:
 
 
 def _deep_chain(depth: int) -> str:
-    segs = "".join(f"  segment s{i} parent {f's{i - 1}' if i else 'root'} length 2cm radius 5mm\n" for i in range(depth))
+    segs = "".join(f"  segment s{i} parent {f's{i - 1}' if i else 'root'} length 2cm radius 5mm\n"
+                   for i in range(depth))
     return ("marionette 1\nclass chain {\n" + segs + "}\n"
             "pose bend for chain {\n  s3 y 20deg\n  s31 x 15deg\n  s32 y -10deg\n  s40 z 30deg\n  s66 y 25deg\n}\n"
             "script curl for chain {\n  fps 30\n  key rest then 3\n  key bend then 2\n  key bend\n}\n"
