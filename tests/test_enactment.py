@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import tty
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -184,32 +185,43 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def enact(project: Path, scene: str, name: str, *extra: str) -> dict[str, np.ndarray]:
     """simulate -> pty -> record -> solve -> compile; the truth and UsdSkel's joints at the scene's frames."""
-    cable = Cable()
     take, truth = project / f"{name}.mtake", project / f"{name}.truth.npz"
+    status = record_simulated(project, take, ["--tracker", "suit"],
+                              ["--scene", scene, "--figure", "wendy", "--rate", "120Hz", "--noise", "0.5",
+                               "--truth", truth.name, *extra], truth)
+    out, solve_err = solve_and_play(project, take, "suit", name, truth)
+    out["status"] = np.array(status + solve_err)
+    return out
+
+
+def record_simulated(project: Path, take: Path, record: list[str], simulate: list[str], truth: Path,
+                     env: dict[str, str] | None = None, also: Callable[[], None] | None = None) -> str:
+    """`record` from one end of a pty pair while `simulate` sends into the other, as a cable would:
+    wait for the take to hold every frame the truth says was sent (and for `also`), then stop the
+    recorder with SIGTERM, as Ctrl-C does; it must exit 0. Its stderr."""
+    cable = Cable()
     recorder = subprocess.Popen([sys.executable, "-m", "marionette_lang", "record", "scenes.mar", "--port", cable.rx,
-                                 "--tracker", "suit", "--out", take.name], cwd=project, stderr=subprocess.PIPE,
-                                text=True)
+                                 *record, "--out", take.name], cwd=project, stderr=subprocess.PIPE, text=True, env=env)
     try:
         _wait(take.exists, "the recorder to open the port")
-        sim = marionette("simulate", "scenes.mar", "--scene", scene, "--figure", "wendy", "--port", cable.tx,
-                         "--rate", "120Hz", "--noise", "0.5", "--truth", truth.name, *extra, cwd=project)
+        sim = marionette("simulate", "scenes.mar", "--port", cable.tx, *simulate, cwd=project)
         assert sim.returncode == 0, sim.stdout + sim.stderr
         sent = len(np.load(truth)["time"])
         _wait(lambda: len(read_mtake(take).frames) >= sent, f"{sent} frames in the take")
+        if also is not None:
+            also()
     finally:
         recorder.send_signal(signal.SIGTERM)
         _, status = recorder.communicate(timeout=PATIENCE)
         cable.close()
     assert recorder.returncode == 0, status
-    out, solve_err = solve_and_play(project, take.name, "suit", name, truth)
-    out["status"] = np.array(status + solve_err)
-    return out
+    return status
 
 
-def solve_and_play(project: Path, take: str, suit: str, name: str, truth: Path) -> tuple[dict, str]:
+def solve_and_play(project: Path, take: Path | str, suit: str, name: str, truth: Path) -> tuple[dict, str]:
     """`solve` the recorded take, play the angles in a scene, compile it, and read the USD joints back
     beside the simulator's truth; the dict and solve's stderr."""
-    solved = marionette("solve", take, "--tracker", suit, "scenes.mar", "-o", f"{name}.npz", cwd=project)
+    solved = marionette("solve", Path(take).name, "--tracker", suit, "scenes.mar", "-o", f"{name}.npz", cwd=project)
     assert solved.returncode == 0, solved.stderr
     (project / f"{name}.play.mar").write_text(PLAYBACK.format(source="scenes.mar", take=f"{name}.npz"))
     compiled = marionette("compile", f"{name}.play.mar", "-o", f"{name}.usda", cwd=project)

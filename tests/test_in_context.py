@@ -9,8 +9,6 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import signal
-import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
@@ -18,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 import pytest
-from test_enactment import PATIENCE, TRACKER, Cable, _wait, make_project, marionette, usd_joints
+from test_enactment import TRACKER, _wait, make_project, marionette, record_simulated, usd_joints
 
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
@@ -104,25 +102,13 @@ class Session:
     def __init__(self, root: Path) -> None:
         self.root = make_project(root, MOTION + STAGE.format(wendy="") + TRACKER)
         self.take, self.truth, self.shots = root / "wendy.mtake", root / "wendy.truth.npz", root / "shots"
-        cable = Cable()
-        recorder = subprocess.Popen(
-            [sys.executable, "-m", "marionette_lang", "record", "scenes.mar", "--port", cable.rx, "--tracker", "suit",
-             "-o", self.take.name, "--scene", "played", "--figure", "wendy", "--count-in", f"{COUNT_IN:g}",
-             "--preview", "--preview-dir", self.shots.name], cwd=root, stderr=subprocess.PIPE, text=True,
-            env=headless())
-        try:
-            _wait(self.take.exists, "the recorder to open the port")
-            sim = marionette("simulate", "scenes.mar", "--scene", "acting", "--figure", "wendy", "--port", cable.tx,
-                             "--rate", "120Hz", "--noise", "0.5", "--truth", self.truth.name, cwd=root)
-            assert sim.returncode == 0, sim.stdout + sim.stderr
-            self.sent = len(np.load(self.truth)["time"])
-            _wait(lambda: len(read_mtake(self.take).frames) >= self.sent, f"{self.sent} frames in the take")
-            _wait(lambda: len(list(self.shots.glob("frame.*.png"))) >= 3, "preview frames")
-        finally:
-            recorder.send_signal(signal.SIGTERM)
-            _, self.stderr = recorder.communicate(timeout=PATIENCE)
-            cable.close()
-        assert recorder.returncode == 0, self.stderr
+        self.stderr = record_simulated(
+            root, self.take, ["--tracker", "suit", "--scene", "played", "--figure", "wendy", "--count-in",
+                              f"{COUNT_IN:g}", "--preview", "--preview-dir", self.shots.name],
+            ["--scene", "acting", "--figure", "wendy", "--rate", "120Hz", "--noise", "0.5", "--truth", self.truth.name],
+            self.truth, env=headless(),
+            also=lambda: _wait(lambda: len(list(self.shots.glob("frame.*.png"))) >= 3, "preview frames"))
+        self.sent = len(np.load(self.truth)["time"])
         # The take exists now: wendy plays it, with no offset written.
         (root / "scenes.mar").write_text(MOTION + STAGE.format(wendy='take "wendy.mtake" via suit') + ELSEWHERE
                                          + TRACKER)

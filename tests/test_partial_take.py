@@ -6,19 +6,15 @@ angles over the same walk within the tracker's accuracy."""
 
 from __future__ import annotations
 
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
+from test_enactment import make_project, marionette, record_simulated
 
 from marionette_lang.core.take import Take, save_take
 from marionette_lang.tracking.simulator.leds import PER_GROUP
-from marionette_lang.tracking.wire.mtake import read_mtake
-from tests.test_enactment import PATIENCE, Cable, _wait, make_project, marionette
 
 ARMS = ("left_clavicle", "left_arm", "left_forearm", "left_hand", "right_clavicle", "right_arm", "right_forearm",
         "right_hand")
@@ -85,23 +81,10 @@ scene expected {{
 def played(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, np.ndarray]]:
     """simulate the arms -> pty -> record -> compile the three scenes; the project and the truth."""
     project = make_project(tmp_path_factory.mktemp("partial"), SOURCE)
-    cable = Cable()
     take = project / "arms.mtake"
-    recorder = subprocess.Popen([sys.executable, "-m", "marionette_lang", "record", "scenes.mar", "--port", cable.rx,
-                                 "--tracker", "sleeves", "--out", take.name], cwd=project, stderr=subprocess.PIPE,
-                                text=True)
-    try:
-        _wait(take.exists, "the recorder to open the port")
-        sim = marionette("simulate", "scenes.mar", "--scene", "sleeves", "--tracker", "sleeves", "--port", cable.tx,
-                         "--rate", "120Hz", "--noise", "0.5", "--truth", "truth.npz", cwd=project)
-        assert sim.returncode == 0, sim.stdout + sim.stderr
-        sent = len(np.load(project / "truth.npz")["time"])
-        _wait(lambda: len(read_mtake(take).frames) >= sent, f"{sent} frames in the take")
-    finally:
-        recorder.send_signal(signal.SIGTERM)
-        _, status = recorder.communicate(timeout=PATIENCE)
-        cable.close()
-    assert recorder.returncode == 0, status
+    record_simulated(project, take, ["--tracker", "sleeves"],
+                     ["--scene", "sleeves", "--tracker", "sleeves", "--rate", "120Hz", "--noise", "0.5",
+                      "--truth", "truth.npz"], project / "truth.npz")
     truth = dict(np.load(project / "truth.npz"))
     names = list(truth["segments"])
     arms = [names.index(s) for s in ARMS]

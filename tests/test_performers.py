@@ -5,18 +5,15 @@ record` records the one stream from another; `marionette compile` plays it on tw
 
 from __future__ import annotations
 
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from pxr import Usd, UsdSkel
+from test_enactment import make_project, marionette, record_simulated
 
 from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS, PER_GROUP
 from marionette_lang.tracking.wire.mtake import read_mtake
-from tests.test_enactment import PATIENCE, Cable, _wait, make_project, marionette
 
 RATE = 60  # Hz: two 60-LED garments on two cameras make 982-byte frames; 60 a second use 64% of the line
 
@@ -107,24 +104,10 @@ def usd_figure(path: Path, figure: str, paths: list[str]) -> np.ndarray:
 
 def perform(project: Path, name: str, *extra: str) -> tuple[dict[str, dict[str, np.ndarray]], str]:
     """simulate (both figures) -> pty -> record -> compile; each figure's truth with its USD joints."""
-    cable = Cable()
     take = project / f"{name}.mtake"
-    recorder = subprocess.Popen([sys.executable, "-m", "marionette_lang", "record", "scenes.mar", "--port", cable.rx,
-                                 "--tracker", "suit_a", "--tracker", "suit_b", "--out", take.name], cwd=project,
-                                stderr=subprocess.PIPE, text=True)
-    try:
-        _wait(take.exists, "the recorder to open the port")
-        sim = marionette("simulate", "scenes.mar", "--scene", "duet", "--tracker", "ann=suit_a", "--tracker",
-                         "bob=suit_b", "--port", cable.tx, "--rate", f"{RATE}Hz", "--noise", "0.5", "--truth",
-                         f"{name}.npz", *extra, cwd=project)
-        assert sim.returncode == 0, sim.stdout + sim.stderr
-        sent = len(np.load(project / f"{name}.ann.npz")["time"])
-        _wait(lambda: len(read_mtake(take).frames) >= sent, f"{sent} frames in the take")
-    finally:
-        recorder.send_signal(signal.SIGTERM)
-        _, status = recorder.communicate(timeout=PATIENCE)
-        cable.close()
-    assert recorder.returncode == 0, status
+    record_simulated(project, take, ["--tracker", "suit_a", "--tracker", "suit_b"],
+                     ["--scene", "duet", "--tracker", "ann=suit_a", "--tracker", "bob=suit_b", "--rate", f"{RATE}Hz",
+                      "--noise", "0.5", "--truth", f"{name}.npz", *extra], project / f"{name}.ann.npz")
     assert read_mtake(take).header["tracker"] == "suit_a suit_b"
     (project / f"{name}.play.mar").write_text(PLAYBACK.replace("TAKE", take.name))
     compiled = marionette("compile", f"{name}.play.mar", "-o", f"{name}.usda", cwd=project)

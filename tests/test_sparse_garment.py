@@ -5,14 +5,11 @@ such a garment as one body (tracking.solving.sparse); a complete one keeps the p
 
 from __future__ import annotations
 
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_enactment import SOURCE, Cable, _wait, errors, make_project, marionette, solve_and_play
+from test_enactment import SOURCE, errors, make_project, record_simulated, solve_and_play
 
 from marionette_lang.compiler import compile_path
 from marionette_lang.core.diagnostics import Diagnostics
@@ -23,7 +20,6 @@ from marionette_lang.tracking.simulator.simulate import simulate_frames, tracker
 from marionette_lang.tracking.solving.pipeline import process, read_rig, regular
 from marionette_lang.tracking.solving.sparse import sparse
 from marionette_lang.tracking.wire.decode import decode_all
-from marionette_lang.tracking.wire.mtake import read_mtake
 
 SPINE = ("spine_lumbar", "spine_thoracic", "center_hip")
 
@@ -53,23 +49,10 @@ def program(project: Path):  # type: ignore[no-untyped-def]
 
 def enact(project: Path, suit: str, name: str, *extra: str) -> dict[str, np.ndarray]:
     """simulate --tracker SUIT -> pty -> record -> solve -> compile, as test_enactment.enact with `suit`."""
-    cable = Cable()
     take, truth = project / f"{name}.mtake", project / f"{name}.truth.npz"
-    recorder = subprocess.Popen([sys.executable, "-m", "marionette_lang", "record", "scenes.mar", "--port", cable.rx,
-                                 "--tracker", suit, "--out", take.name], cwd=project, stderr=subprocess.PIPE, text=True)
-    try:
-        _wait(take.exists, "the recorder to open the port")
-        sim = marionette("simulate", "scenes.mar", "--scene", "walking", "--figure", "wendy", "--port", cable.tx,
-                         "--tracker", suit, "--rate", "120Hz", "--noise", "0.5", "--truth", truth.name, *extra,
-                         cwd=project)
-        assert sim.returncode == 0, sim.stdout + sim.stderr
-        sent = len(np.load(truth)["time"])
-        _wait(lambda: len(read_mtake(take).frames) >= sent, f"{sent} frames in the take")
-    finally:
-        recorder.send_signal(signal.SIGTERM)
-        _, status = recorder.communicate(timeout=120)
-        cable.close()
-    assert recorder.returncode == 0, status
+    record_simulated(project, take, ["--tracker", suit],
+                     ["--scene", "walking", "--figure", "wendy", "--tracker", suit, "--rate", "120Hz", "--noise", "0.5",
+                      "--truth", truth.name, *extra], truth)
     return solve_and_play(project, take.name, suit, name, truth)[0]
 
 

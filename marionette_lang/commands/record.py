@@ -226,8 +226,9 @@ def _window(args: argparse.Namespace, figure: Any, scene: Any, take: Any, clock:
     return None, PreviewFrames(offscreen, figure, take, clock, folder, take.say)
 
 
-def _framed(frames: Any, recording: Callable[[], RecordSummary], stop: threading.Event) -> RecordSummary:
-    """Record on a thread while this one renders the preview's frames (VTK stays on one thread)."""
+def _on_thread(recording: Callable[[], RecordSummary]) -> tuple[threading.Thread, dict[str, Any]]:
+    """The recording started on a thread of its own (VTK needs this one); what it ends with lands
+    in the dict: its summary, or the exception it raised."""
     out: dict[str, Any] = {}
 
     def run() -> None:
@@ -238,18 +239,30 @@ def _framed(frames: Any, recording: Callable[[], RecordSummary], stop: threading
 
     thread = threading.Thread(target=run, name="marionette-record", daemon=True)
     thread.start()
+    return thread, out
+
+
+def _joined(thread: threading.Thread, out: dict[str, Any], window: Any) -> RecordSummary:
+    """Wait for the recording to end, close the window (one that failed may not close either: the
+    take is done), and hand back its summary or raise what it raised."""
+    while thread.is_alive():
+        thread.join(0.1)
+    with contextlib.suppress(Exception):
+        window.close()
+    if "error" in out:
+        raise out["error"]
+    return out["summary"]
+
+
+def _framed(frames: Any, recording: Callable[[], RecordSummary], stop: threading.Event) -> RecordSummary:
+    """Record on a thread while this one renders the preview's frames (VTK stays on one thread)."""
+    thread, out = _on_thread(recording)
     try:
         frames.run(thread.is_alive)
     except Exception as exc:  # the preview is a view: the take goes on without it
         print(f"marionette record: the preview failed ({type(exc).__name__}: {exc}); recording on, Ctrl-C "
               "stops", file=sys.stderr)
-    while thread.is_alive():
-        thread.join(0.1)
-    with contextlib.suppress(Exception):
-        frames.window.close()
-    if "error" in out:
-        raise out["error"]
-    return out["summary"]
+    return _joined(thread, out, frames.window)
 
 
 class InContextStatus:
@@ -276,16 +289,7 @@ def _previewed(window: Any, figure: Any, take: Any, clock: Any, recording: Calla
     from marionette_lang.tracking.solving.in_context import InContext
     from marionette_lang.tracking.solving.live_preview import LiveFigure
 
-    out: dict[str, Any] = {}
-
-    def run() -> None:
-        try:
-            out["summary"] = recording()
-        except BaseException as exc:  # handed to this thread
-            out["error"] = exc
-
-    thread = threading.Thread(target=run, name="marionette-record", daemon=True)
-    thread.start()
+    thread, out = _on_thread(recording)
     try:
         LiveFigure(window, figure, take, done=lambda: stop.is_set() or not thread.is_alive())
         if clock is None:
@@ -297,10 +301,4 @@ def _previewed(window: Any, figure: Any, take: Any, clock: Any, recording: Calla
     except Exception as exc:
         print(f"marionette record: the preview failed ({type(exc).__name__}: {exc}); recording on, Ctrl-C "
               "stops", file=sys.stderr)
-    while thread.is_alive():
-        thread.join(0.1)
-    with contextlib.suppress(Exception):  # a window that failed may not close either; the take is done
-        window.close()
-    if "error" in out:
-        raise out["error"]
-    return out["summary"]
+    return _joined(thread, out, window)
