@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from pxr import Gf, Sdf, UsdGeom, Vt
@@ -151,15 +152,21 @@ class Motion:
         # ORIENT_DIGITS decimals (a rotation within 1e-9), so the text holds no 17-digit numbers.
         self._orients = np.ascontiguousarray(np.swapaxes(np.round(rotations, ORIENT_DIGITS), 0, 1)) + 0.0  # (J, F, 4)
 
+    @cached_property
+    def _local(self) -> tuple[list[Held], list[Held]]:
+        """Every joint's local translate and orient, held, in two passes over all joints at once."""
+        return held_all(self._translations, Vt.Vec3fArray.FromNumpy), held_all(self._orients, Vt.QuatdArray.FromNumpy)
+
     def translate(self, joint: int, skeleton_space: bool = False) -> Held:
-        values = _f32(self.world[:, joint, :3, 3]) if skeleton_space else self._translations[joint]
-        return held(values, Vt.Vec3fArray.FromNumpy)
+        if skeleton_space:
+            return held_all(_f32(self.world[None, :, joint, :3, 3]), Vt.Vec3fArray.FromNumpy)[0]
+        return self._local[0][joint]
 
     def orient(self, joint: int, skeleton_space: bool = False) -> Held:
         if skeleton_space:
             quats = continuous(matrix_quaternions(self.world[:, joint, :3, :3]))
-            return held(np.round(quats, ORIENT_DIGITS) + 0.0, Vt.QuatdArray.FromNumpy)
-        return held(self._orients[joint], Vt.QuatdArray.FromNumpy)
+            return held_all(np.round(quats, ORIENT_DIGITS)[None] + 0.0, Vt.QuatdArray.FromNumpy)[0]
+        return self._local[1][joint]
 
 
 @dataclass(frozen=True)
@@ -174,14 +181,15 @@ class Held:
     values: list[object]  # the sampled frames' values
 
 
-def held(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]]) -> Held:
-    """`values` (F, k) as a `Held`; `to_vt` makes a Vt array of the kept rows."""
-    same = np.all(values[1:] == values[:-1], axis=1)
-    if same.all():
-        return Held(to_vt(values[:1])[0], np.zeros(len(values), dtype=bool), [])
-    keep = np.ones(len(values), dtype=bool)
-    keep[1:-1] = ~(same[:-1] & same[1:])
-    return Held(None, keep, list(to_vt(values[keep])))
+def held_all(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]]) -> list[Held]:
+    """`values` (J, F, k), one row of frames per joint, as a `Held` each; `to_vt` makes a Vt array."""
+    same = np.all(values[:, 1:] == values[:, :-1], axis=2)  # (J, F - 1)
+    still = same.all(axis=1)
+    keep = np.ones(values.shape[:2], dtype=bool)
+    keep[:, 1:-1] = ~(same[:, :-1] & same[:, 1:])
+    firsts, none = to_vt(values[:, 0]), np.zeros(values.shape[1], dtype=bool)
+    return [Held(firsts[j], none, []) if still[j] else Held(None, keep[j], list(to_vt(values[j][keep[j]])))
+            for j in range(len(values))]
 
 
 def _write_held(layer: Sdf.Layer, prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: Held,
@@ -203,23 +211,31 @@ def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion, ske
     attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
 
 
-def _points(prim: Sdf.PrimSpec, part: Part, geo: FigureGeometry, bind: np.ndarray | None) -> tuple[
-        Sdf.Path, Sdf.Path, Sdf.Path]:
-    """A cloud child's per-point arrays and extent, in its joint's frame (or, given the bind
-    transforms, baked: in skeleton space at the bind pose); the paths of points, normals, extent."""
-    span = slice(part.start, part.stop)
+def _points(prim: Sdf.PrimSpec, points: np.ndarray, normals: np.ndarray, colors: np.ndarray,
+            extent: Vt.Vec3fArray) -> tuple[Sdf.Path, Sdf.Path, Sdf.Path]:
+    """A cloud Points' per-point arrays (float32, contiguous) and extent; the paths of its points,
+    normals and extent."""
     # One width per point rather than a constant one: UsdGeom's own extent computation for
     # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
-    widths = np.full(part.stop - part.start, CLOUD_WIDTH, dtype=np.float32)
+    widths = np.full(len(points), CLOUD_WIDTH, dtype=np.float32)
     attr(prim, "widths", T.FloatArray, Vt.FloatArray.FromNumpy(widths), interpolation=UsdGeom.Tokens.vertex)
-    attr(prim, "primvars:displayColor", T.Color3fArray, _vec3(geo.cloud_colors[span]),
+    attr(prim, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray.FromNumpy(colors),
          interpolation=UsdGeom.Tokens.vertex)
-    rest, normals = geo.cloud_local[span], geo.cloud_normals[span]
-    if bind is not None:
-        rest, normals = _rigid(bind[part.joint], rest), _rigid(bind[part.joint], normals, False)
-    points = attr(prim, "points", T.Point3fArray, _vec3(rest)).path
-    normal_path = attr(prim, "normals", T.Normal3fArray, _vec3(normals), interpolation=UsdGeom.Tokens.vertex).path
-    return points, normal_path, attr(prim, "extent", T.Float3Array, _extent(rest, CLOUD_WIDTH)).path
+    path = attr(prim, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(points)).path
+    normal_path = attr(prim, "normals", T.Normal3fArray, Vt.Vec3fArray.FromNumpy(normals),
+                       interpolation=UsdGeom.Tokens.vertex).path
+    return path, normal_path, attr(prim, "extent", T.Float3Array, extent).path
+
+
+def _extents(local: np.ndarray, parts: list[Part], width: float) -> list[Vt.Vec3fArray]:
+    """Each part's `_extent`, all in one pass (parts are runs of `local`, none empty)."""
+    if not parts:
+        return []
+    starts = [p.start for p in parts]
+    pad = width / 2
+    low, high = np.minimum.reduceat(local, starts, axis=0), np.maximum.reduceat(local, starts, axis=0)
+    boxes = _f32(np.stack([low - pad, high + pad], axis=1))
+    return [Vt.Vec3fArray.FromNumpy(box) for box in boxes]
 
 
 def _baked(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion) -> None:
@@ -227,8 +243,11 @@ def _baked(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, bind: np.
     set_sample = layer.SetTimeSample
     for part in geo.cloud_parts():
         prim = Sdf.PrimSpec(cloud, part.name, Sdf.SpecifierDef, "Points")
-        points, normal_path, extent = _points(prim, part, geo, bind)
         local, normals = geo.cloud_local[part.start:part.stop], geo.cloud_normals[part.start:part.stop]
+        rest = _rigid(bind[part.joint], local)
+        points, normal_path, extent = _points(prim, _f32(rest), _f32(_rigid(bind[part.joint], normals, False)),
+                                              _f32(geo.cloud_colors[part.start:part.stop]),
+                                              _extent(rest, CLOUD_WIDTH))
         for t, m in zip(move.times, move.world[:, part.joint], strict=True):
             posed = _rigid(m, local)
             set_sample(points, t, _vec3(posed))
@@ -243,7 +262,10 @@ def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, pare
     so unique among its siblings, the child segments' Xforms): a joint's constant offset from its
     parent is then written once, and only what turns is sampled. Past NEST_DEPTH levels a joint's
     Xform starts again under `Cloud`, with its skeleton-space transform."""
-    parts = {p.joint: p for p in geo.cloud_parts()}
+    order = geo.cloud_parts()
+    parts = {p.joint: (i, p) for i, p in enumerate(order)}
+    local, normals, colors = _f32(geo.cloud_local), _f32(geo.cloud_normals), _f32(geo.cloud_colors)
+    extents = _extents(geo.cloud_local, order, CLOUD_WIDTH)
     depth = np.zeros(len(parents), dtype=np.int64)
     needed = np.zeros(len(parents), dtype=bool)
     for j in parts:
@@ -259,7 +281,10 @@ def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, pare
         specs[j] = xform = Sdf.PrimSpec(parent, geo.joint_names[j], Sdf.SpecifierDef, "Xform")
         _animate(layer, xform, j, move, restart)
         if j in parts:
-            _points(Sdf.PrimSpec(xform, geo.joint_names[j], Sdf.SpecifierDef, "Points"), parts[j], geo, None)
+            i, part = parts[j]
+            span = slice(part.start, part.stop)
+            _points(Sdf.PrimSpec(xform, geo.joint_names[j], Sdf.SpecifierDef, "Points"), local[span], normals[span],
+                    colors[span], extents[i])
 
 
 def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:
