@@ -16,7 +16,6 @@ extents) in skeleton space at every frame. The sticks are the same either way.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -29,6 +28,7 @@ from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks
 from marionette_lang.runtime.rotations import continuous, matrix_quaternions
 from marionette_lang.runtime.skeleton import Skeleton
 from marionette_lang.runtime.skinning import runs
+from marionette_lang.usd.held import Held, held_all, write_held
 from marionette_lang.usd.material import MATERIAL, bind_material, write_material
 from marionette_lang.usd.specs import attr
 
@@ -169,45 +169,12 @@ class Motion:
         return self._local[1][joint]
 
 
-@dataclass(frozen=True)
-class Held:
-    """An attribute's values over the frames, less the frames that carry no news: a value that
-    never changes is written once, as the default; otherwise a sample at the first and last
-    frame and wherever the value differs from the frame before or after, since interpolating
-    between two equal samples gives that value at every frame between them."""
-
-    default: object | None
-    keep: np.ndarray  # (F,) bool: the frames sampled (none when `default` is set)
-    values: list[object]  # the sampled frames' values
-
-
-def held_all(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]]) -> list[Held]:
-    """`values` (J, F, k), one row of frames per joint, as a `Held` each; `to_vt` makes a Vt array."""
-    same = np.all(values[:, 1:] == values[:, :-1], axis=2)  # (J, F - 1)
-    still = same.all(axis=1)
-    keep = np.ones(values.shape[:2], dtype=bool)
-    keep[:, 1:-1] = ~(same[:, :-1] & same[:, 1:])
-    firsts, none = to_vt(values[:, 0]), np.zeros(values.shape[1], dtype=bool)
-    return [Held(firsts[j], none, []) if still[j] else Held(None, keep[j], list(to_vt(values[j][keep[j]])))
-            for j in range(len(values))]
-
-
-def _write_held(layer: Sdf.Layer, prim: Sdf.PrimSpec, name: str, type_name: Sdf.ValueTypeName, value: Held,
-                times: np.ndarray) -> None:
-    spec = attr(prim, name, type_name, value.default)
-    if value.default is not None:
-        return
-    set_sample, path = layer.SetTimeSample, spec.path
-    for t, v in zip(times[value.keep].tolist(), value.values, strict=True):
-        set_sample(path, t, v)
-
-
 def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion, skeleton_space: bool) -> None:
     """The joint's local (or skeleton-space) transform as `xformOp:translate` and
     `xformOp:orient`, held (see `Held`)."""
     times = np.asarray(move.times)
-    _write_held(layer, prim, XFORM_OPS[0], T.Float3, move.translate(joint, skeleton_space), times)
-    _write_held(layer, prim, XFORM_OPS[1], T.Quatd, move.orient(joint, skeleton_space), times)
+    write_held(layer, prim, XFORM_OPS[0], T.Float3, move.translate(joint, skeleton_space), times)
+    write_held(layer, prim, XFORM_OPS[1], T.Quatd, move.orient(joint, skeleton_space), times)
     attr(prim, "xformOpOrder", T.TokenArray, Vt.TokenArray(list(XFORM_OPS)), uniform=True)
 
 
