@@ -264,6 +264,7 @@ def test_the_window_follows_the_take_and_shows_the_count_in(session: Session, mo
         window.play()  # the window's own clock is stopped: the take's runs the scene
         clock.feed(np.array([500 + 4 * 45]))
         assert context.update() and window.frame == 25 and not window.playing  # -20 + 45
+        assert "following the take" in window.status and "paused" not in window.status
         assert context.caption() == "REC wendy"
         assert context.rec.GetText(context.rec.LowerRight) == "REC wendy"
         assert context.text.GetText(context.text.UpperEdge) == ""  # the count-in's large type is gone

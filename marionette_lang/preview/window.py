@@ -87,6 +87,7 @@ class PreviewWindow:
                                   title=f"marionette preview: {scene.name}")
         self.scene = scene
         self.playing = False
+        self.driver: str | None = None  # what moves the timeline, when not the window's own clock
         self.labels = False
         self.diagnostics = ""  # the text shown for a failed recompile; "" when the last one compiled
         self.reloads = 0  # recompiles applied (good or bad)
@@ -252,7 +253,7 @@ class PreviewWindow:
 
     def _update_status(self) -> None:
         s = self.scene
-        state = "playing" if self.playing else "paused"
+        state = self.driver or ("playing" if self.playing else "paused")
         watch = "  watching" if self.watcher is not None else ""
         broken = "  (last save has errors; showing the previous compile)" if self.diagnostics else ""
         self._status.set_text("upper_left", f"{s.name}  frame {self.frame}  [{s.start}..{s.end}]  "

@@ -35,6 +35,7 @@ class InContext:
         self.rec = plotter.add_text("", position="lower_right", font_size=11, color=REC_COLOUR, font="courier",
                                     name="rec")  # then, small and out of the way
         self.shown = ""
+        window.driver = "following the take"  # the status line's state: neither playing nor paused
         window.plotter.iren.add_observer("TimerEvent", self.update)
 
     def caption(self, k: int | None = None) -> str:
