@@ -332,6 +332,7 @@ use std.human
 species tall : human { stature 190cm }
 
 tracker suit for human {
+  ids 0..9
   led 1 2 -> right_arm
 }
 """
@@ -401,7 +402,8 @@ def test_hover_on_a_tracker(server: tuple[Client, dict[str, Any]], tmp_path: Pat
         assert f"tracked.mar, line {position(TRACKED, 'tracker suit')[0] + 1}" in text, text
     line, char = position(TRACKED, "humans.suit")
     text = client.at("textDocument/hover", doc, line, char + len("humans.s"))["contents"]["value"]
-    assert "**tracker** `humans.suit` for `human` · 1 LED group" in text and "people.mar, line 6" in text, text
+    assert "**tracker** `humans.suit` for `human` · 1 LED group · LED ids 0..9" in text, text
+    assert "people.mar, line 6" in text, text
 
 
 OUTSIDE = """marionette 1

@@ -95,6 +95,10 @@ def _about(index: Index, decl: Decl) -> str:
         data, noun = counts[kind]
         n = sum(1 for t in subtrees(tree) if t.data == data)
         about += f" · {n} {noun}{'s' * (n != 1)}"
+    ids = child(tree, "ids") if kind == "tracker" else None
+    if ids is not None:  # issue 16: the garment's block on a stream shared with other performers
+        low, high = tokens(ids)
+        about += f" · LED ids {low}..{high}"
     base = child(tree, "base")
     if kind == "pose" and base is not None:
         about += f" · extends `{tokens(base)[0]}`"
