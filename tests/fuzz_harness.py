@@ -407,10 +407,13 @@ class Npz:
         return what, make()
 
     def zipped(self, members: dict[str, bytes], rng: random.Random, compress: bool) -> bytes:
+        """The members zipped with a fixed timestamp: `writestr` of a bare name stamps the clock's
+        time, so two runs a second apart made different bytes (and a different corpus)."""
         buf = io.BytesIO()
-        with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED) as z:
+        method = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+        with zipfile.ZipFile(buf, "w", method) as z:
             for name, data in members.items():
-                z.writestr(name, data)
+                z.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), data, compress_type=method)
         return buf.getvalue()
 
     def case(self, rng: random.Random) -> Case:

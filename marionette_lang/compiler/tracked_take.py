@@ -67,10 +67,12 @@ class TrackedTakes:
         tracker = self._tracker(path, via.children[0], figure, body, markers)
         if tracker is None or start is None or offset is None:
             return None
-        if not markers and not self.performers.wear(Path(path).parent / label, tracker, figure,
-                                                    span(path, via.children[0])):
+        samples = self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where, (scene, figure))
+        # Worn garments are compared by the recording's resolved path, so only once it has been read.
+        if samples is None or (not markers and not self.performers.wear(Path(path).parent / label, tracker, figure,
+                                                                       span(path, via.children[0]))):
             return None
-        return self._processed(path, part, label, suffix, tracker, body, start, offset, fps, where, (scene, figure))
+        return samples
 
     def _tracker(self, path: str, name_tok: Token, figure: str, body: Body, markers: bool) -> Tracker | None:
         name, where = str(name_tok), span(path, name_tok)
