@@ -35,8 +35,10 @@ class Unsupported(Exception):
 _Lexer = tuple[list[Any], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
 
 
-def _lexer_tables(lexer: Any) -> _Lexer:
-    """A state lexer's compiled patterns, keyword tables, ignored and newline types."""
+def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
+    """A state lexer's compiled patterns, keyword tables, ignored and newline types. With a blank
+    run (`_blank_run`), each pattern also takes the run that follows its match, as the driver
+    would skip it at once anyway: one `match` a word instead of two (see `Driver.parse`)."""
     scanner = lexer.scanner  # built on first use
     keywords: dict[str, dict[str, str]] = {}
     for type_, callback in lexer.callback.items():
@@ -48,7 +50,14 @@ def _lexer_tables(lexer: Any) -> _Lexer:
                 raise Unsupported(f"keyword {term.name} has flags")
             table[term.pattern.value] = term.name
         keywords[type_] = table
-    return list(scanner._mres), keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+    mres = list(scanner._mres)
+    if run is not None:
+        # `(?:ALTERNATIVES)(?:(?=[BLANKS])RUN)?`: the optional tail cannot change which alternative
+        # matches or how far (it always matches, if only empty), and a non-capturing group leaves
+        # `lastgroup`, the terminal's name, as it was.
+        tail = f"(?:(?=[{re.escape(blank)}])(?:{run}))?"
+        mres = [re.compile(f"(?:{mre.pattern}){tail}", mre.flags) for mre in mres]
+    return mres, keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
 
 
 class Driver:
@@ -79,7 +88,7 @@ class Driver:
         self._contextual = contextual.lexers
         self._tables: dict[int, _Lexer] = {}
         self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
-        self._blank, self._blank_run = _blank_run(lark, contextual)
+        self._blank, self._run = _blank_run(lark, contextual)
 
 
     def parse(self, text: str, keep: list[Token] | None = None, lexed: list[int] | None = None) -> Any:
@@ -93,7 +102,6 @@ class Driver:
         push_state, push_value = state_stack.append, value_stack.append
         new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
         pos, line, line_start, n, end_state = 0, 1, 0, len(text), self._end
-        blank, blank_run = self._blank, self._blank_run
         while True:
             if pos < n:
                 lexer = lexers.get(state)
@@ -106,9 +114,9 @@ class Driver:
                         break
                 else:
                     return None
-                value = m.group(0)
                 type_ = m.lastgroup
-                end = m.end()
+                value = m.group(type_)  # the word; the match goes on over the blanks after it
+                end = pos + len(value)
                 col = pos - line_start + 1
                 start_line = line
                 if type_ in newlines:
@@ -117,7 +125,7 @@ class Driver:
                         line += count
                         line_start = pos + value.rindex("\n") + 1
                 if type_ in ignore:
-                    pos = end
+                    pos = m.end()
                     continue
                 table = keywords.get(type_)
                 if table is not None:
@@ -125,9 +133,7 @@ class Driver:
                 tok = new_str(Token, value)
                 tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
                 tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
-                pos = end
-                if pos < n and text[pos] in blank:  # the blanks after a word: see `_blank_run`
-                    pos = blank_run(text, pos).end()
+                pos = m.end()  # past the blanks after the word too: see `_blank_run`
                 if keep is not None:
                     keep.append(tok)
                     if lexed is not None:
@@ -167,7 +173,7 @@ class Driver:
         lexer = self._contextual[state]
         tables = self._tables.get(id(lexer))
         if tables is None:
-            tables = self._tables[id(lexer)] = _lexer_tables(lexer)
+            tables = self._tables[id(lexer)] = _lexer_tables(lexer, self._blank, self._run)
         self._lexers[state] = tables
         return tables
 
@@ -178,7 +184,6 @@ class Driver:
         parses to the tree `tokens` made (their `loose` tokens, separators, are not in trees). A
         lexing pass instead of a parse: `fmt`'s check that the layout kept the meaning."""
         lexers, pos, n, k, count = self._lexers, 0, len(text), 0, len(tokens)
-        blank, blank_run = self._blank, self._blank_run
         while pos < n:
             if k == count:
                 return False
@@ -194,12 +199,10 @@ class Driver:
             else:
                 return False
             type_ = m.lastgroup
-            pos = m.end()
+            pos = m.end()  # past the blanks after the word too
             if type_ in ignore:
                 continue
-            if pos < n and text[pos] in blank:
-                pos = blank_run(text, pos).end()
-            value = m.group(0)
+            value = m.group(type_)
             table = keywords.get(type_)
             if table is not None:
                 type_ = table.get(value, type_)
@@ -210,11 +213,12 @@ class Driver:
         return k == count
 
 
-def _blank_run(lark: Lark, contextual: Any) -> tuple[str, Any]:
+def _blank_run(lark: Lark, contextual: Any) -> tuple[str, str | None]:
     """The blank characters no terminal but one ignored, line-free terminal can start with, and
-    that terminal's `match`. At such a character every state's lexer (each holds the ignored
-    terminals) can only match that terminal, so the loop skips the run at once instead of going
-    round for an ignored token: a third of a typical file's matches. ("", None) if none qualify."""
+    that terminal's pattern. At such a character every state's lexer (each holds the ignored
+    terminals) can only match that terminal, so each state's pattern takes the run after a word
+    in the same match instead of going round for an ignored token: a third of a typical file's
+    matches. ("", None) if none qualify."""
     blanks = " \t\f"
     ignored = set(lark.ignore_tokens)
     newline_types = {t for lexer in contextual.lexers.values() for t in lexer.newline_types}
@@ -230,4 +234,4 @@ def _blank_run(lark: Lark, contextual: Any) -> tuple[str, Any]:
         owners.append(ch)
     if chosen is None:
         return "", None
-    return "".join(owners), re.compile(chosen.pattern.to_regexp()).match
+    return "".join(owners), chosen.pattern.to_regexp()
