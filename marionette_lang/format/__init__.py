@@ -2,8 +2,9 @@
 
 `format_source(text, path)` returns the formatted text or raises `FormatError` carrying the
 syntax diagnostics, so a caller (the CLI, a language server) prints or publishes them as it
-does for `check`. Every result is re-parsed and compared with the input (tree, tokens,
-comments) before it is returned, so a layout bug raises `FormatterBug` rather than changing
+does for `check`. Every result is checked against the input before it is returned (the same
+words with only spacing no token sees changed, grammar/spacing.py; else re-lexed or re-parsed and
+compared: tree, tokens, comments), so a layout bug raises `FormatterBug` rather than changing
 what a file means.
 """
 
@@ -20,7 +21,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.format.align import render
 from marionette_lang.format.layout import Layout
 from marionette_lang.format.model import SEP, build, tokens_and_tree
-from marionette_lang.grammar import comments, driver, parse
+from marionette_lang.grammar import comments, driver, parse, parser, spacing
 
 __all__ = ["FormatError", "FormatterBug", "format_source"]
 
@@ -67,6 +68,10 @@ def format_parsed(text: str, toks: list[Token], tree: Tree) -> str:
 
 def _same_meaning(text: str, toks: list[Token], tree: Tree, out: str, states: list[int] | None = None) -> None:
     if out == text:  # already formatted (as `fmt --check` mostly finds): the same text means the same
+        return
+    if spacing.applies(parser()) and spacing.same_spacing(text, out):
+        # Only spacing no token sees differs, strings and comments verbatim (grammar/spacing.py): the
+        # same tokens, so the same parse, in a few passes of C over the text instead of a re-lex.
         return
     fast = driver()
     if states and fast is not None and fast.same_tokens(out, toks, states, SEP):

@@ -1,5 +1,6 @@
-"""Which characters a terminal's regular expression can start with, read from Python's own
-parse of the pattern: the driver's proof that a blank can only begin the ignored blank run.
+"""Which characters a terminal's regular expression can start with, or hold anywhere, read from
+Python's own parse of the pattern: the driver's proof that a blank can only begin the ignored blank
+run, and grammar/spacing.py's that no other word can hold a blank, a separator or a quote.
 
 Conservative by construction: anything it does not recognise counts as "may start with
 anything", so the driver's shortcut is only ever taken where it is exact.
@@ -34,7 +35,7 @@ try:  # Python's regular expression parser (sre_parse, re._parser since 3.11)
 except ImportError:  # pragma: no cover - another Python: no shortcut
     _sre = None
 
-__all__ = ["may_start_with"]
+__all__ = ["may_contain", "may_start_with"]
 
 _CATEGORIES: dict[Any, re.Pattern[str]] = {}
 if _sre is not None:
@@ -57,6 +58,39 @@ def may_start_with(pattern: str, flags: int, ch: str) -> bool:
     except (_Unknown, re.error, TypeError, ValueError):
         return True
     return can or nullable
+
+
+def may_contain(pattern: str, flags: int, ch: str) -> bool:
+    """Whether some match of `pattern` can hold `ch` anywhere, or its matching look at text around
+    it without taking it (an anchor, a word boundary, a lookaround); True when unsure."""
+    if _sre is None or flags & (re.IGNORECASE | re.VERBOSE):
+        return True
+    try:
+        return _holds(list(_sre.parse(pattern, flags)), ord(ch))
+    except (_Unknown, re.error, TypeError, ValueError):
+        return True
+
+
+def _holds(items: list[tuple[Any, Any]], code: int) -> bool:
+    for op, arg in items:
+        if op in (LITERAL, NOT_LITERAL, ANY, IN):
+            if _item(op, arg, code)[0]:
+                return True
+        elif op is SUBPATTERN:
+            _group, add_flags, del_flags, sub = arg
+            if add_flags or del_flags:
+                raise _Unknown("inline flags")
+            if _holds(list(sub), code):
+                return True
+        elif op in (MAX_REPEAT, MIN_REPEAT):
+            if _holds(list(arg[2]), code):
+                return True
+        elif op is BRANCH:
+            if any(_holds(list(b), code) for b in arg[1]):
+                return True
+        else:  # AT (anchors, boundaries), lookarounds, back references: they read past the word
+            raise _Unknown(str(op))
+    return False
 
 
 def _seq(items: list[tuple[Any, Any]], code: int) -> tuple[bool, bool]:
