@@ -22,20 +22,28 @@ from marionette_lang.core.names import did_you_mean, resolve_order
 DEFAULT_RADIUS = 0.05
 FULL_CIRCLE = 2 * math.pi - 1e-9
 DIMENSIONS = {"length", "radius"}  # what a species may set on a segment
+_ZERO = (0.0, 0.0, 0.0)
+_FREE = (None, None, None)  # no limit on any axis
 
 
 @dataclass
 class SegDecl:
-    """One segment's attributes as merged so far, each with the span that set it."""
+    """One segment's attributes as merged so far, with the spans diagnostics point at. The parent
+    keeps its token and file, whose span is made only for a diagnostic (`parent_span`): a large
+    class makes 100,000 of them, and a span each was a fifth of its bodies stage."""
 
     name: str
     span: Span
-    parent: tuple[str, Span] | None = None
-    length: tuple[float, Span] | None = None
-    radius: tuple[float, Span] | None = None
+    parent: tuple[str, str, Token] | None = None  # (name, path, token)
+    length: float | None = None
+    radius: float | None = None
     rest: dict[int, tuple[float, Span]] = field(default_factory=dict)
     limits: dict[int, tuple[float, float, Span]] = field(default_factory=dict)
     lock: Lock | None = None
+
+    def parent_span(self) -> Span:
+        assert self.parent is not None
+        return span(self.parent[1], self.parent[2])
 
 
 @dataclass
@@ -134,65 +142,64 @@ class Bodies:
         path, diags, species = decl.path, self.diags, decl.kind == "species"
         own: set[str] = set()
         for item in subtrees(decl.tree):
-            if item.data == "base":
-                continue
-            where = span(path, item)
-            if item.data == "stature":
-                body.stature = self._number(path, item.children[0], units.LENGTH)
-                if body.stature is not None and body.stature <= 0:
-                    diags.error("E039", "a stature must be positive", where)
-            elif item.data == "scale":
-                pass  # read by _build for species; a class scale is applied at once below
-            elif item.data == "default_radius":
-                body.default_radius = self._number(path, item.children[0], units.LENGTH)
-                if body.default_radius is not None and body.default_radius < 0:
-                    diags.error("E037", "a radius cannot be negative", where)
-                    body.default_radius = None
-            elif item.data in ("segment", "root_decl"):
-                name = "root" if item.data == "root_decl" else str(item.children[0])
+            data = item.data  # segments first: a large class is mostly segments
+            if data in ("segment", "root_decl"):
+                name = "root" if data == "root_decl" else str(item.children[0])
                 if name in own:
                     diags.error("E031", f"segment `{name}` is declared twice in {decl.kind} `{decl.name}`",
                                 span(path, item), "state each segment once; attributes go on one line")
                     continue
                 own.add(name)
-                if item.data == "segment" and name == "root":
-                    diags.error("E035", "`root` is implicit; configure it with a `root` line", where,
+                if data == "segment" and name == "root":
+                    diags.error("E035", "`root` is implicit; configure it with a `root` line", span(path, item),
                                 "for example `root rest at 0m 0m 0.9m`")
                     continue
                 seg = body.segments.get(name)
                 if seg is None:
                     if species:
-                        diags.error("E033", f"species `{decl.name}` adds segment `{name}`", where,
+                        diags.error("E033", f"species `{decl.name}` adds segment `{name}`", span(path, item),
                                     "a species sets dimensions only; add segments in a class that extends it")
                         continue
-                    seg = SegDecl(name, where)
-                    body.segments[name] = seg
+                    seg = body.segments[name] = SegDecl(name, span(path, item))
                 self._apply_attrs(decl, body, seg, item, species)
+            elif data == "stature":
+                body.stature = self._number(path, item.children[0], units.LENGTH)
+                if body.stature is not None and body.stature <= 0:
+                    diags.error("E039", "a stature must be positive", span(path, item))
+            elif data == "default_radius":
+                body.default_radius = self._number(path, item.children[0], units.LENGTH)
+                if body.default_radius is not None and body.default_radius < 0:
+                    diags.error("E037", "a radius cannot be negative", span(path, item))
+                    body.default_radius = None
+            # `base` was read by _read_decl; `scale` is read by _build for species
         return body
 
     def _apply_attrs(self, decl: Decl, body: BodyDecl, seg: SegDecl, item: Tree, species: bool) -> None:
         path = decl.path
+        root = seg.name == "root"
         for attr in subtrees(item):
-            where = span(path, attr)
             kind = attr.data
-            if species and kind not in DIMENSIONS and not (seg.name == "root" and kind == "rest_at"):
+            if species and kind not in DIMENSIONS and not (root and kind == "rest_at"):
                 self.diags.error("E034", f"species `{decl.name}` sets `{kind.replace('_', ' ')}` of `{seg.name}`",
-                                 where, "a species sets dimensions only (length, radius, stature, scale)")
+                                 span(path, attr), "a species sets dimensions only (length, radius, stature, scale)")
                 continue
-            if seg.name == "root" and kind in ("parent", "length"):
-                self.diags.error("E035", f"the root has no {kind}", where,
+            if root and kind in ("parent", "length"):
+                self.diags.error("E035", f"the root has no {kind}", span(path, attr),
                                  "the root is the figure's connection to the world")
                 continue
             if kind == "parent":
                 tok = attr.children[0]
-                seg.parent = (str(tok), span(path, tok))
-            elif kind in ("length", "radius"):
+                seg.parent = (str(tok), path, tok)
+                continue
+            if kind in ("length", "radius"):
                 value = self._number(path, attr.children[0], units.LENGTH)
                 if value is not None and value < 0:
-                    self.diags.error("E037", f"a {kind} cannot be negative", where)
+                    self.diags.error("E037", f"a {kind} cannot be negative", span(path, attr))
                 # A bad value was reported; it still counts as stated (no "has no length" after it).
-                setattr(seg, kind, (value if value is not None and value >= 0 else 0.0, where))
-            elif kind == "rest":
+                setattr(seg, kind, value if value is not None and value >= 0 else 0.0)
+                continue
+            where = span(path, attr)
+            if kind == "rest":
                 for av in subtrees(attr):
                     axis, tok = av.children
                     value = self._number(path, tok, units.ANGLE)
@@ -312,7 +319,7 @@ class Bodies:
                             "add `parent NAME` (`parent root` attaches it to the figure's root)")
                 ok = False
             elif seg.parent[0] != "root" and seg.parent[0] not in segs:
-                diags.error("E030", f"unknown parent `{seg.parent[0]}` of segment `{seg.name}`", seg.parent[1],
+                diags.error("E030", f"unknown parent `{seg.parent[0]}` of segment `{seg.name}`", seg.parent_span(),
                             did_you_mean(seg.parent[0], ["root", *segs]))
                 ok = False
             if seg.length is None:
@@ -362,11 +369,15 @@ class Bodies:
             first = segs[loop[0]]
             assert first.parent is not None
             names = " -> ".join(f"`{x}`" for x in loop)
-            self.diags.error("E032", f"segment cycle: {names} never reaches the root", first.parent[1],
+            self.diags.error("E032", f"segment cycle: {names} never reaches the root", first.parent_span(),
                              "every chain of parents must end at `root`")
 
     def _segment(self, seg: SegDecl, index: dict[str, int], default_radius: float) -> Segment:
         parent = -1 if seg.name == "root" or seg.parent is None else index[seg.parent[0]]
+        length = seg.length if seg.length is not None else 0.0
+        radius = seg.radius if seg.radius is not None else default_radius
+        if not seg.rest and not seg.limits and seg.lock is None:  # most segments: nothing to check
+            return Segment(seg.name, parent, length, radius, _ZERO, _FREE, None, seg.span)
         rest = tuple(seg.rest[a][0] if a in seg.rest else 0.0 for a in range(3))
         limits: list[tuple[float, float] | None] = []
         for a in range(3):
@@ -381,7 +392,5 @@ class Bodies:
             lk = seg.lock
             if abs(rest[lk.axis]) > 1e-12 and not rest[lk.cond_axis] > lk.threshold:
                 self.diags.error("E041", f"rest pose of `{seg.name}` breaks its lock", lk.span)
-        length = seg.length[0] if seg.length else 0.0
-        radius = seg.radius[0] if seg.radius else default_radius
         return Segment(seg.name, parent, length, radius, rest, tuple(limits),  # type: ignore[arg-type]
                        seg.lock, seg.span)

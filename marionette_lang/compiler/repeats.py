@@ -54,10 +54,19 @@ def _keys(node: Tree) -> Iterator[tuple[str, Tree]]:
                 yield child.data, child
 
 
+def _plain_segment(node: Tree) -> bool:
+    """A segment or root line that sets each attribute once and has no per-axis list: most lines
+    of a large class, told in one pass over its children instead of `_keys`'s."""
+    kinds = [c.data for c in node.children if isinstance(c, Tree)]
+    return len(kinds) == len(set(kinds)) and "rest" not in kinds and "limit" not in kinds
+
+
 def check_repeats(parsed: ParsedFile, diags: Diagnostics) -> None:
     stack = [c for c in parsed.tree.children if isinstance(c, Tree)]
     while stack:
         node = stack.pop()
+        if node.data in ("segment", "root_decl") and _plain_segment(node):
+            continue
         seen: dict[str, Tree] = {}
         for key, where in _keys(node):
             if key in seen:
