@@ -140,7 +140,7 @@ class Layout:
         cells: list[tuple[str, str]] = []
         kind, words = "", []
         after_word = False  # the part before was no keyword: a node or keyword here starts a cell
-        for part in node.parts:
+        for part in node.ranges():
             if part.__class__ is int:
                 keyword = part in keywords
                 if after_word and keyword:
@@ -150,10 +150,11 @@ class Layout:
                     words.append(texts[part])  # type: ignore[index]
                 after_word = not keyword
                 continue
-            run = texts[part.first:part.last + 1]  # type: ignore[union-attr]
+            data, first, last = part  # type: ignore[misc]
+            run = texts[first:last + 1]
             if after_word:
                 cells.append((kind, _join(words)))
-                kind, words = part.data, run  # type: ignore[union-attr]
+                kind, words = data, run
             else:
                 words += run
             after_word = True

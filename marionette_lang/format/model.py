@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import re
 from bisect import bisect_left, bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from lark import Lark, Token, Tree
 
@@ -42,9 +44,21 @@ class Node:
         parts = self._parts
         if parts is None:
             assert self._filler is not None and self._tree is not None
-            parts = self._parts = self._filler.parts(self, self._tree)
+            parts = self._parts = self._filler.parts(self, self._tree, Node)
             self._tree = None
         return parts
+
+    def ranges(self) -> list[int | tuple[str, int, int]]:
+        """`parts` with each child node as (data, first, last), made without the child nodes: what
+        the layout of a statement with no braces reads (layout `_flat_cells`)."""
+        if self._parts is not None:
+            return [p if p.__class__ is int else (p.data, p.first, p.last) for p in self._parts]  # type: ignore[union-attr]
+        assert self._filler is not None and self._tree is not None
+        return self._filler.parts(self, self._tree, _range)  # type: ignore[return-value]
+
+
+def _range(data: str, first: int, last: int, _parts: None, _tree: Tree, _filler: _Filler) -> tuple[str, int, int]:
+    return data, first, last
 
 
 @dataclass(frozen=True)
@@ -69,11 +83,13 @@ class Source:
     braces: list[int] = field(init=False)  # the indices of the `{` tokens, sorted
 
     def __post_init__(self) -> None:
-        self.texts = [str(t) for t in self.tokens]
+        self.texts = texts = [str(t) for t in self.tokens]
         named = self.named
-        self.keywords = {i for i, text in enumerate(self.texts) if i not in named
-                         and (_WORD.fullmatch(text) is not None or text in ("->", "="))}
-        self.braces = [i for i, text in enumerate(self.texts) if text == "{" and i not in named]
+        words: dict[str, bool] = {}  # a text's verdict, once: a large file repeats a few keywords
+        for text in set(texts):
+            words[text] = _WORD.fullmatch(text) is not None or text in ("->", "=")
+        self.keywords = {i for i, text in enumerate(texts) if words[text] and i not in named}
+        self.braces = [i for i, text in enumerate(texts) if text == "{" and i not in named]
 
     def has_brace(self, first: int, last: int) -> bool:
         """Whether a `{` is among the tokens first..last."""
@@ -112,7 +128,7 @@ def tokens_and_tree(lark: Lark | None, text: str, states: list[int] | None = Non
 def build(text: str, toks: list[Token], tree: Tree) -> Source:
     kept = [t for t in toks if t.type != SEP]
     starts = [t.start_pos for t in kept]
-    index = {t.start_pos: i for i, t in enumerate(kept)}
+    index = dict(zip(starts, range(len(starts)), strict=True))
     kinds = kept_types() if hasattr(tree, "_first") else None  # the project's grammar: known by type
     named = set() if kinds is None else {i for i, t in enumerate(kept) if t.type in kinds}
     filler = _Filler(index, starts, named if kinds is None else None)
@@ -133,7 +149,8 @@ class _Filler:
     def __init__(self, index: dict[int, int], starts: list[int], named: set[int] | None) -> None:
         self.index, self.starts, self.named = index, starts, named
 
-    def parts(self, node: Node, tree: Tree) -> list[Node | int]:
+    def parts(self, node: Node, tree: Tree, make: Callable[..., Any]) -> list[Any]:
+        """`node`'s parts, each child node made by `make` (`Node`, or `_range` for a triple)."""
         index, get, starts, named = self.index, self.index.get, self.starts, self.named
         parts: list[Node | int] = []
         cursor = node.first
@@ -164,7 +181,7 @@ class _Filler:
                 continue
             if cursor < lo:
                 parts.extend(range(cursor, lo))
-            parts.append(Node(str(child.data), lo, hi, None, child, self))
+            parts.append(make(str(child.data), lo, hi, None, child, self))
             cursor = hi + 1
         if cursor <= node.last:
             parts.extend(range(cursor, node.last + 1))
@@ -180,8 +197,14 @@ def _place_comments(src: Source, text: str) -> None:
     """A comment after code on its line trails that line's last token; any other comment leads
     the next token (or the end of the file, index len(tokens)). A blank line is noted on the
     token or comment it precedes."""
+    found = comments(text)
+    if not found:  # no comment to place: only the blank lines, from each token's line and the one before
+        toks = src.tokens
+        lines, ends = [t.line for t in toks[1:]], [t.end_line for t in toks[:-1]]
+        src.blank.update(i for i, (line, end) in enumerate(zip(lines, ends, strict=True), 1) if line - end > 1)
+        return
     line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
-    notes = [(line_starts[c.line - 1] + c.col - 1, c) for c in comments(text)]
+    notes = [(line_starts[c.line - 1] + c.col - 1, c) for c in found]
     starts = [t.start_pos for t in src.tokens]
     events: list[tuple[int, int | Comment]] = []  # tokens and comments in source order: both lists are sorted
     done = 0
