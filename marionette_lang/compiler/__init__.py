@@ -15,18 +15,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from marionette_lang.compiler.budget import memory_budget_from_env
 from marionette_lang.core.diagnostics import Diagnostic, Diagnostics
-from marionette_lang.core.ir import Program, RecordingProcessor, Scene
 from marionette_lang.core.names import did_you_mean
 
-if TYPE_CHECKING:  # the stages are imported when a compile runs: importing the package stays light
+if TYPE_CHECKING:  # the stages and the IR (numpy) are imported when a compile runs: importing the
+    # package to reach one module (`source` alone, as fmt does) stays light
     from marionette_lang.compiler.bodies import Bodies
     from marionette_lang.compiler.declarations import Table
     from marionette_lang.compiler.poses import Poses
     from marionette_lang.compiler.scenes import Scenes
     from marionette_lang.compiler.scripts import Scripts
     from marionette_lang.compiler.source import Loaded
+    from marionette_lang.core.ir import Program, RecordingProcessor, Scene
 
 # A file not UTF-8 or with a syntax error, unreadable, an unknown module, a `use` leaving the project root.
 LOAD_FAILURES = {"E001", "E010", "E012", "E130", "E131", "E132"}
@@ -108,11 +108,13 @@ def _compile(path: Path, diags: Diagnostics, clamp: bool, scene: str | None, mem
     # The stages are imported here, not at the top, so that importing the package to reach
     # one module (`source` alone, as fmt does) does not load numpy and the runtime with the stages.
     from marionette_lang.compiler.bodies import Bodies
+    from marionette_lang.compiler.budget import memory_budget_from_env
     from marionette_lang.compiler.declarations import collect
     from marionette_lang.compiler.poses import Poses
     from marionette_lang.compiler.scenes import Scenes
     from marionette_lang.compiler.source import display, load
     from marionette_lang.compiler.trackers import Trackers
+    from marionette_lang.core.ir import Program
 
     budget = memory_budget if memory_budget is not None else memory_budget_from_env()
     files = load(Path(path), diags, allow_outside_root)
