@@ -8,7 +8,7 @@ EXAMPLES := $(wildcard examples/*.mar)
 BLENDER_VENV := .venv-blender
 BPY := bpy==5.0.1
 
-.PHONY: demo test bench lint architecture editors fuzz clean
+.PHONY: demo test bench lint architecture editors grammar fuzz clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
@@ -61,6 +61,9 @@ architecture: $(BIN)/python  # rewrite docs/architecture.md's picture of the pac
 
 editors: $(VENV)/.installed  # rewrite the TextMate grammars in editors/textmate from the lexer's rules
 	$(BIN)/python -m marionette_lang.highlight.textmate
+
+grammar: $(VENV)/.installed  # rewrite the stored parser tables (grammar/tables.json) after changing marionette.lark
+	$(BIN)/python -c "from marionette_lang.grammar.tables import main; main()"
 
 clean:
 	rm -rf $(VENV) $(BLENDER_VENV) out .pytest_cache

@@ -10,17 +10,16 @@ import os
 import re
 from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 from lark import Lark, Token, Tree
 from lark.exceptions import UnexpectedCharacters, UnexpectedEOF, UnexpectedInput, UnexpectedToken
 
 from marionette_lang.core.diagnostics import Diagnostics, Span
 from marionette_lang.core.names import did_you_mean
+from marionette_lang.grammar import tables
 from marionette_lang.grammar.drive import Driver, Unsupported
+from marionette_lang.grammar.tables import GRAMMAR
 from marionette_lang.grammar.trees import PositionedLark, PositionedTree, UnsupportedGrammar
-
-GRAMMAR = Path(__file__).with_name("marionette.lark")
 
 FRIENDLY = {
     "NAME": "a name", "NUMBER": "a number", "STRING": "a string", "AXIS": "an axis (x, y or z)",
@@ -76,11 +75,13 @@ _PROBE = "class c {\n  segment s parent root length 1cm\n}\n"
 
 @lru_cache(maxsize=1)
 def parser() -> Lark:
-    """The parser, built once. `PositionedLark` leans on lark internals (`_prepare_callbacks`,
+    """The parser, made once: from the stored tables where they match the grammar (grammar/tables.py),
+    else built from it. `PositionedLark` leans on lark internals (`_prepare_callbacks`,
     `_callbacks`); should a lark release change them, a probe parse notices and the plain
     `reference_parser` (slower, same trees) is used instead."""
     try:
-        fast = PositionedLark(GRAMMAR.read_text(encoding="utf-8"), parser="lalr", maybe_placeholders=False)
+        text = GRAMMAR.read_text(encoding="utf-8")
+        fast = tables.load(text) or PositionedLark(text, **tables.OPTIONS)
         probe = fast.parse(_PROBE)
         if isinstance(probe, PositionedTree) and probe.children[0].meta.end_line == 3:
             return fast
