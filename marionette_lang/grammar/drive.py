@@ -32,7 +32,9 @@ class Unsupported(Exception):
     """The parser uses a lark feature `Driver` does not reproduce (or lark's internals moved)."""
 
 
-_Lexer = tuple[list[Any], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
+# A state lexer as the loop reads it: its first pattern's `match`, any further patterns (lark splits
+# a lexer of very many terminals), keyword tables, ignored and newline types.
+_Lexer = tuple[Any, tuple[Any, ...], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
 
 
 def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
@@ -57,7 +59,16 @@ def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
         # `lastgroup`, the terminal's name, as it was.
         tail = f"(?:(?=[{re.escape(blank)}])(?:{run}))?"
         mres = [re.compile(f"(?:{mre.pattern}){tail}", mre.flags) for mre in mres]
-    return mres, keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+    return mres[0].match, tuple(mres[1:]), keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+
+
+def _further(mres: tuple[Any, ...], text: str, pos: int) -> Any:
+    """The match of a lexer's further patterns at `pos`, if any."""
+    for mre in mres:
+        m = mre.match(text, pos)
+        if m is not None:
+            return m
+    return None
 
 
 class Driver:
@@ -80,14 +91,18 @@ class Driver:
         # plain str (lark keys some by its Token, whose `==` runs in Python).
         reduces = {rule: (len(rule.expansion), callbacks[rule], str(rule.origin.name))
                    for actions in table.states.values() for action, rule in actions.values() if action is not Shift}
-        self._states: dict[int, dict[str, Any]] = {
-            state: {str(sym): (arg if action is Shift else reduces[arg]) for sym, (action, arg) in actions.items()}
-            for state, actions in table.states.items()}
+        states = {state: {str(sym): (arg if action is Shift else reduces[arg])
+                          for sym, (action, arg) in actions.items()}
+                  for state, actions in table.states.items()}
+        # Indexed by state number: a list where the numbers are 0..n-1 (as lark gives them), else the dict.
+        dense = sorted(states) == list(range(len(states)))
+        self._states: Any = [states[i] for i in range(len(states))] if dense else states
         self._start: int = table.start_states[start]
         self._end: int = table.end_states[start]
         self._contextual = contextual.lexers
         self._tables: dict[int, _Lexer] = {}
-        self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
+        # Filled as states are met (lark compiles its lexers lazily too); None where not yet.
+        self._lexers: Any = [None] * len(states) if dense else dict.fromkeys(states)
         self._blank, self._run = _blank_run(lark, contextual)
 
 
@@ -104,16 +119,15 @@ class Driver:
         pos, line, line_start, n, end_state = 0, 1, 0, len(text), self._end
         while True:
             if pos < n:
-                lexer = lexers.get(state)
+                lexer = lexers[state]
                 if lexer is None:
                     lexer = self._lexer(state)
-                mres, keywords, ignore, newlines = lexer
-                for mre in mres:
-                    m = mre.match(text, pos)
-                    if m is not None:
-                        break
-                else:
-                    return None
+                match, further, keywords, ignore, newlines = lexer
+                m = match(text, pos)
+                if m is None:
+                    m = _further(further, text, pos)
+                    if m is None:
+                        return None
                 type_ = m.lastgroup
                 value = m.group(type_)  # the word; the match goes on over the blanks after it
                 end = pos + len(value)
@@ -188,16 +202,15 @@ class Driver:
             if k == count:
                 return False
             state = states[k]
-            lexer = lexers.get(state)
+            lexer = lexers[state]
             if lexer is None:
                 lexer = self._lexer(state)
-            mres, keywords, ignore, _ = lexer
-            for mre in mres:
-                m = mre.match(text, pos)
-                if m is not None:
-                    break
-            else:
-                return False
+            match, further, keywords, ignore, _ = lexer
+            m = match(text, pos)
+            if m is None:
+                m = _further(further, text, pos)
+                if m is None:
+                    return False
             type_ = m.lastgroup
             pos = m.end()  # past the blanks after the word too
             if type_ in ignore:

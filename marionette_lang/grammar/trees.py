@@ -164,6 +164,20 @@ def tree_builder(rule: Rule, unit: set[str]) -> Callable[[list], object]:
 
         return build_grow
 
+    if len(include) == 1 and not include[0][1]:  # `"parent" _ref`, `"length" NUMBER`: one kept child
+        only = include[0][0]
+
+        def build_one(children: list) -> Tree:
+            c = children[0]
+            first = c if isinstance(c, Token) else c._first
+            c = children[-1]
+            last = c if isinstance(c, Token) else c._last
+            if first is None or last is None:
+                first, last = _ends(children)
+            return PositionedTree(name, [children[only]], None, first, last)
+
+        return build_one
+
     def build(children: list) -> Tree:
         c = children[0]
         first = c if isinstance(c, Token) else c._first
