@@ -30,21 +30,32 @@ def align_cells(rows: list[list[tuple[str, str]]]) -> list[str]:
     same kind there share a width (the widest such cell that is not its row's last; a last
     cell is never padded)."""
     out: list[list[str]] = [[] for _ in rows]
+    sizes = [len(row) for row in rows]
     stack: list[tuple[list[int], int]] = [(list(range(len(rows))), 0)]
     while stack:
         members, col = stack.pop()
+        after = col + 1
         groups: dict[str, list[int]] = {}
         for m in members:
-            if len(rows[m]) > col:
-                groups.setdefault(rows[m][col][0], []).append(m)
+            if sizes[m] > col:
+                kind = rows[m][col][0]
+                group = groups.get(kind)
+                if group is None:
+                    groups[kind] = [m]
+                else:
+                    group.append(m)
         for group in groups.values():
-            going = [m for m in group if len(rows[m]) > col + 1]
-            width = max((len(rows[m][col][1]) for m in going), default=0)
-            for m in group:
-                cell = rows[m][col][1]
-                out[m].append(cell.ljust(width) if len(rows[m]) > col + 1 else cell)
+            going = [m for m in group if sizes[m] > after]
             if going:
-                stack.append((going, col + 1))
+                cells = [rows[m][col][1] for m in going]
+                width = max(map(len, cells))
+                for m, cell in zip(going, cells, strict=True):
+                    out[m].append(cell.ljust(width))
+                stack.append((going, after))
+            if len(going) < len(group):  # rows whose last cell this is: never padded
+                for m in group:
+                    if sizes[m] == after:
+                        out[m].append(rows[m][col][1])
     return [" ".join(parts) for parts in out]
 
 

@@ -19,6 +19,7 @@ from typing import Any
 from lark import Lark, Token, Tree
 
 from marionette_lang.grammar import Comment, comments, kept_types, tree_and_tokens
+from marionette_lang.grammar.trees import PositionedTree
 
 SEP = "_SEP"
 _PLAIN = object()
@@ -155,7 +156,23 @@ class _Filler:
         parts: list[Node | int] = []
         cursor = node.first
         for child in tree.children:
-            if isinstance(child, Token):
+            cls = child.__class__
+            if cls is PositionedTree:  # the project's trees carry their end tokens
+                first = child._first
+                if first is None:
+                    continue
+                last = child._last
+                lo, hi = get(first.start_pos), get(last.start_pos)  # both kept tokens, nearly always
+                if lo is None or hi is None:  # an end is a separator
+                    lo, hi = _between(starts, first.start_pos, last.end_pos)
+                if lo > hi:  # only separators
+                    continue
+                if cursor < lo:
+                    parts.extend(range(cursor, lo))
+                parts.append(make(child.data, lo, hi, None, child, self))
+                cursor = hi + 1
+                continue
+            if cls is Token or isinstance(child, Token):
                 i = index[child.start_pos]
                 if named is not None:
                     named.add(i)
