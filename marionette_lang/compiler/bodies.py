@@ -177,7 +177,9 @@ class Bodies:
     def _apply_attrs(self, decl: Decl, body: BodyDecl, seg: SegDecl, item: Tree, species: bool) -> None:
         path = decl.path
         root = seg.name == "root"
-        for attr in subtrees(item):
+        for attr in item.children:
+            if not isinstance(attr, Tree):
+                continue  # the segment's name
             kind = attr.data
             if species and kind not in DIMENSIONS and not (root and kind == "rest_at"):
                 self.diags.error("E034", f"species `{decl.name}` sets `{kind.replace('_', ' ')}` of `{seg.name}`",
@@ -311,27 +313,29 @@ class Bodies:
         segs = body_decl.segments
         root = segs.get("root") or SegDecl("root", decl.span)
         ok = True
+        children: dict[str, list[str]] = {n: [] for n in ["root", *segs]}
         for seg in segs.values():
             if seg.name == "root":
                 continue
-            if seg.parent is None:
+            parent = seg.parent
+            if parent is None:
                 diags.error("E036", f"segment `{seg.name}` has no parent", seg.span,
                             "add `parent NAME` (`parent root` attaches it to the figure's root)")
                 ok = False
-            elif seg.parent[0] != "root" and seg.parent[0] not in segs:
-                diags.error("E030", f"unknown parent `{seg.parent[0]}` of segment `{seg.name}`", seg.parent_span(),
-                            did_you_mean(seg.parent[0], ["root", *segs]))
-                ok = False
+            else:
+                below = children.get(parent[0])
+                if below is None:
+                    diags.error("E030", f"unknown parent `{parent[0]}` of segment `{seg.name}`", seg.parent_span(),
+                                did_you_mean(parent[0], ["root", *segs]))
+                    ok = False
+                else:
+                    below.append(seg.name)
             if seg.length is None:
                 diags.error("E038", f"segment `{seg.name}` has no length", seg.span,
                             "add `length 0cm` for a joint with no extent")
                 ok = False
         if not ok:
             return None
-        children: dict[str, list[str]] = {n: [] for n in ["root", *segs]}
-        for seg in segs.values():
-            if seg.name != "root" and seg.parent is not None:
-                children[seg.parent[0]].append(seg.name)
         order: list[str] = []
         stack = ["root"]
         while stack:

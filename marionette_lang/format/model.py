@@ -84,7 +84,7 @@ class Source:
     braces: list[int] = field(init=False)  # the indices of the `{` tokens, sorted
 
     def __post_init__(self) -> None:
-        self.texts = texts = [str(t) for t in self.tokens]
+        self.texts = texts = [t.value for t in self.tokens]  # a token's value is its text, a plain str
         named = self.named
         words: dict[str, bool] = {}  # a text's verdict, once: a large file repeats a few keywords
         for text in set(texts):
