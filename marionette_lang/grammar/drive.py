@@ -33,8 +33,10 @@ class Unsupported(Exception):
 
 
 # A state lexer as the loop reads it: its first pattern's `match`, any further patterns (lark splits
-# a lexer of very many terminals), keyword tables, ignored and newline types.
-_Lexer = tuple[Any, tuple[Any, ...], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
+# a lexer of very many terminals), and what is special about a terminal type, so that an ordinary
+# one costs a single lookup: its keyword table (a dict), or IGNORED and NEWLINES bits (an int).
+_Lexer = tuple[Any, tuple[Any, ...], dict[str, Any]]
+IGNORED, NEWLINES = 1, 2
 
 
 def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
@@ -59,7 +61,13 @@ def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
         # `lastgroup`, the terminal's name, as it was.
         tail = f"(?:(?=[{re.escape(blank)}])(?:{run}))?"
         mres = [re.compile(f"(?:{mre.pattern}){tail}", mre.flags) for mre in mres]
-    return mres[0].match, tuple(mres[1:]), keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+    special: dict[str, Any] = dict(keywords)
+    for type_ in {*lexer.ignore_types, *lexer.newline_types}:
+        if type_ in keywords:
+            raise Unsupported(f"keywords of an ignored or multi-line terminal {type_}")
+        special[type_] = (IGNORED if type_ in lexer.ignore_types else 0) | (
+            NEWLINES if type_ in lexer.newline_types else 0)
+    return mres[0].match, tuple(mres[1:]), special
 
 
 def _further(mres: tuple[Any, ...], text: str, pos: int) -> Any:
@@ -122,7 +130,7 @@ class Driver:
                 lexer = lexers[state]
                 if lexer is None:
                     lexer = self._lexer(state)
-                match, further, keywords, ignore, newlines = lexer
+                match, further, special = lexer
                 m = match(text, pos)
                 if m is None:
                     m = _further(further, text, pos)
@@ -133,17 +141,19 @@ class Driver:
                 end = pos + len(value)
                 col = pos - line_start + 1
                 start_line = line
-                if type_ in newlines:
-                    count = value.count("\n")
-                    if count:
-                        line += count
-                        line_start = pos + value.rindex("\n") + 1
-                if type_ in ignore:
-                    pos = m.end()
-                    continue
-                table = keywords.get(type_)
-                if table is not None:
-                    type_ = table.get(value, type_)
+                how = special.get(type_)
+                if how is not None:
+                    if how.__class__ is dict:  # a name that may be a keyword
+                        type_ = how.get(value, type_)
+                    else:
+                        if how & NEWLINES:
+                            count = value.count("\n")
+                            if count:
+                                line += count
+                                line_start = pos + value.rindex("\n") + 1
+                        if how & IGNORED:
+                            pos = m.end()
+                            continue
                 tok = new_str(Token, value)
                 tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
                 tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
@@ -205,7 +215,7 @@ class Driver:
             lexer = lexers[state]
             if lexer is None:
                 lexer = self._lexer(state)
-            match, further, keywords, ignore, _ = lexer
+            match, further, special = lexer
             m = match(text, pos)
             if m is None:
                 m = _further(further, text, pos)
@@ -213,12 +223,13 @@ class Driver:
                     return False
             type_ = m.lastgroup
             pos = m.end()  # past the blanks after the word too
-            if type_ in ignore:
-                continue
             value = m.group(type_)
-            table = keywords.get(type_)
-            if table is not None:
-                type_ = table.get(value, type_)
+            how = special.get(type_)
+            if how is not None:
+                if how.__class__ is dict:
+                    type_ = how.get(value, type_)
+                elif how & IGNORED:
+                    continue
             want = tokens[k]
             if type_ != want.type or (type_ != loose and value != want.value):
                 return False
