@@ -155,8 +155,14 @@ class Driver:
                             pos = m.end()
                             continue
                 tok = new_str(Token, value)
-                tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
-                tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
+                tok.type = type_  # one store each: a tuple assignment builds the tuple first
+                tok.value = value
+                tok.start_pos = pos
+                tok.line = start_line
+                tok.column = col
+                tok.end_line = line
+                tok.end_column = end - line_start + 1
+                tok.end_pos = end
                 pos = m.end()  # past the blanks after the word too: see `_blank_run`
                 if keep is not None:
                     keep.append(tok)
