@@ -66,12 +66,20 @@ class Layout:
         src = self.src
         lines: list[Line] = []
         rows: dict[str, list[Line]] = {}
-        leading, blank = src.leading, src.blank
+        leading, blank, trailing, has_brace = src.leading, src.blank, src.trailing, src.has_brace
         for n, item in enumerate(items):
             first = item if isinstance(item, int) else item.first
             notes = leading.get(first)
             if notes:
                 lines += [Line(depth, note.text, blank=note.blank) for note in notes]
+            if not top and item.__class__ is Node and not has_brace(first, item.last):  # `statement`, inlined
+                head = Line(depth, "", trailing.get(item.last), first in blank, self._flat_cells(item))
+                group = rows.get(item.data)
+                if group is None:
+                    group = rows[item.data] = []
+                group.append(head)
+                lines.append(head)
+                continue
             body = self.statement(item, depth)
             head = body[0]
             head.blank = first in blank

@@ -55,11 +55,7 @@ class Node:
         if self._parts is not None:
             return [p if p.__class__ is int else (p.data, p.first, p.last) for p in self._parts]  # type: ignore[union-attr]
         assert self._filler is not None and self._tree is not None
-        return self._filler.parts(self, self._tree, _range)  # type: ignore[return-value]
-
-
-def _range(data: str, first: int, last: int, _parts: None, _tree: Tree, _filler: _Filler) -> tuple[str, int, int]:
-    return data, first, last
+        return self._filler.parts(self, self._tree, None)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -150,8 +146,8 @@ class _Filler:
     def __init__(self, index: dict[int, int], starts: list[int], named: set[int] | None) -> None:
         self.index, self.starts, self.named = index, starts, named
 
-    def parts(self, node: Node, tree: Tree, make: Callable[..., Any]) -> list[Any]:
-        """`node`'s parts, each child node made by `make` (`Node`, or `_range` for a triple)."""
+    def parts(self, node: Node, tree: Tree, make: Callable[..., Any] | None) -> list[Any]:
+        """`node`'s parts, each child node made by `make` (`Node`), or as (data, first, last)."""
         index, get, starts, named = self.index, self.index.get, self.starts, self.named
         parts: list[Node | int] = []
         cursor = node.first
@@ -169,7 +165,7 @@ class _Filler:
                     continue
                 if cursor < lo:
                     parts.extend(range(cursor, lo))
-                parts.append(make(child.data, lo, hi, None, child, self))
+                parts.append((child.data, lo, hi) if make is None else make(child.data, lo, hi, None, child, self))
                 cursor = hi + 1
                 continue
             if cls is Token or isinstance(child, Token):
@@ -198,7 +194,8 @@ class _Filler:
                 continue
             if cursor < lo:
                 parts.extend(range(cursor, lo))
-            parts.append(make(str(child.data), lo, hi, None, child, self))
+            data = str(child.data)
+            parts.append((data, lo, hi) if make is None else make(data, lo, hi, None, child, self))
             cursor = hi + 1
         if cursor <= node.last:
             parts.extend(range(cursor, node.last + 1))
