@@ -99,7 +99,7 @@ def _phases(path: object) -> str:
     root lexer's own pattern, which does no parsing at all."""
     out = subprocess.run([sys.executable, "-m", "bench.large_sources", "--phases", str(path)], check=True,
                          capture_output=True, text=True).stdout.split()
-    names = ["parse (tokens, states, tree)", "model", "layout", "render", "meaning check (re-lex)",
+    names = ["parse (tokens, states, tree)", "model", "layout", "render", "meaning check",
              "a bare regex loop over the lexemes"]
     parts = ", ".join(f"{n} {fmt_s(float(v))}" for n, v in zip(names, out, strict=True))
     return f"fmt of 100,000 segments in process, CPU by stage (interpreter start and imports aside): {parts}."

@@ -47,6 +47,27 @@ def test_another_grammar_does_not() -> None:
     assert not applies(spaced) and not applies(bounded)
 
 
+def test_blank_runs_and_separators_must_be_what_trees_drop() -> None:
+    """The five known patterns in a grammar of their own: the check applies while the blank run is
+    ignored and the separator dropped from trees, and not once either is a token a tree keeps."""
+    def grammar(blanks: str, sep: str) -> Lark:
+        return Lark(f"""
+            start: (WORD | STRING | {sep})*
+            WORD: /[a-z]+/
+            STRING: /"[^"\\n]*"/
+            COMMENT: /#[^\\n]*/
+            {sep}: /(?:(?:#[^\\n]*)?(?:\\r?\\n|;)[ \\t]*)+/
+            WS: /[ \\t\\f]+/
+            %ignore /\\\\\\r?\\n/
+            %ignore COMMENT
+            {blanks}
+        """, parser="lalr")
+
+    assert applies(grammar("%ignore WS", "_SEP"))
+    assert not applies(grammar("start2: WS", "_SEP"))  # the blank run a token (of a rule of its own)
+    assert not applies(grammar("%ignore WS", "SEP"))  # separators kept in the tree
+
+
 @pytest.mark.parametrize(("a", "b"), [
     ("class c {\n  segment s parent root length 1cm\n}\n", "class c {\nsegment   s parent  root length 1cm\n\n\n}\n"),
     ("use\tstd.human\n", "use\t \tstd.human\n"),  # a run keeps its first character

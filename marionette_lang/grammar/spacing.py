@@ -10,7 +10,7 @@ in order, the rest is equal once normalised by three literal substitutions:
 - a run of newlines keeps one, unless the first ends a line continuation (`\\`): blank lines
   are one separator.
 
-Why that is exact for this grammar, checked by `applies` whenever the grammar is loaded: every
+Why that is exact for this grammar, checked by `applies` on the loaded parser itself: every
 terminal but the five below holds none of ``SPECIAL`` and reads nothing past its own match (no
 anchor, boundary or lookaround), so its match at a position depends only on the text up to the
 next blank, separator or quote, which the normalisation keeps; and the five are known patterns:
@@ -33,13 +33,10 @@ from marionette_lang.grammar.firsts import may_contain
 __all__ = ["applies", "same_spacing"]
 
 SPECIAL = ' \t\f\r\n;"#\\'  # the characters only the five known terminals may hold
-KNOWN = frozenset({
-    '"[^"\n]*"',  # STRING: verbatim
-    "#[^\n]*",  # COMMENT: verbatim
-    "(?:(?:#[^\n]*)?(?:\r?\n|;)[ \t]*)+",  # _SEP
-    "[ \t\x0c]+",  # the ignored blank run
-    "\\\\\r?\n",  # the ignored line continuation
-})
+STRING, COMMENT = '"[^"\n]*"', "#[^\n]*"  # kept verbatim, whatever the parser does with them
+SEPARATOR = "(?:(?:#[^\n]*)?(?:\r?\n|;)[ \t]*)+"  # a terminal the trees drop (its name starts with `_`)
+BLANKS, CONTINUATION = "[ \t\x0c]+", "\\\\\r?\n"  # ignored
+KNOWN = frozenset({STRING, COMMENT, SEPARATOR, BLANKS, CONTINUATION})
 
 _VERBATIM = re.compile(r'("[^"\n]*"|#[^\n]*)')  # strings and comments, as the lexer reads them
 # Each substitution starts with a literal character, which the regular expression engine finds
@@ -55,9 +52,13 @@ def applies(lark: Lark) -> bool:
     """Whether `lark`'s terminals are the five known patterns and words that hold none of
     `SPECIAL` and look no further than their match (see the module's docstring)."""
     found: set[str] = set()
+    ignored = set(lark.lexer_conf.ignore)
     for term in lark.terminals:
         pattern = term.pattern.to_regexp()
         if pattern in KNOWN:
+            if term.pattern.flags or (pattern in (BLANKS, CONTINUATION) and term.name not in ignored) or (
+                    pattern == SEPARATOR and not term.name.startswith("_")):
+                return False  # a blank run or a separator whose text a tree would hold
             found.add(pattern)
         elif term.pattern.flags or any(may_contain(pattern, 0, ch) for ch in SPECIAL):
             return False
