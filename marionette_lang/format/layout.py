@@ -66,12 +66,20 @@ class Layout:
         src = self.src
         lines: list[Line] = []
         rows: dict[str, list[Line]] = {}
-        leading, blank = src.leading, src.blank
+        leading, blank, trailing, has_brace = src.leading, src.blank, src.trailing, src.has_brace
         for n, item in enumerate(items):
             first = item if isinstance(item, int) else item.first
             notes = leading.get(first)
             if notes:
                 lines += [Line(depth, note.text, blank=note.blank) for note in notes]
+            if not top and item.__class__ is Node and not has_brace(first, item.last):  # `statement`, inlined
+                head = Line(depth, "", trailing.get(item.last), first in blank, self._flat_cells(item))
+                group = rows.get(item.data)
+                if group is None:
+                    group = rows[item.data] = []
+                group.append(head)
+                lines.append(head)
+                continue
             body = self.statement(item, depth)
             head = body[0]
             head.blank = first in blank
@@ -140,7 +148,7 @@ class Layout:
         cells: list[tuple[str, str]] = []
         kind, words = "", []
         after_word = False  # the part before was no keyword: a node or keyword here starts a cell
-        for part in node.parts:
+        for part in node.ranges():
             if part.__class__ is int:
                 keyword = part in keywords
                 if after_word and keyword:
@@ -150,10 +158,11 @@ class Layout:
                     words.append(texts[part])  # type: ignore[index]
                 after_word = not keyword
                 continue
-            run = texts[part.first:part.last + 1]  # type: ignore[union-attr]
+            data, first, last = part  # type: ignore[misc]
+            run = texts[first:last + 1]
             if after_word:
                 cells.append((kind, _join(words)))
-                kind, words = part.data, run  # type: ignore[union-attr]
+                kind, words = data, run
             else:
                 words += run
             after_word = True

@@ -32,11 +32,17 @@ class Unsupported(Exception):
     """The parser uses a lark feature `Driver` does not reproduce (or lark's internals moved)."""
 
 
-_Lexer = tuple[list[Any], dict[str, dict[str, str]], frozenset[str], frozenset[str]]
+# A state lexer as the loop reads it: its first pattern's `match`, any further patterns (lark splits
+# a lexer of very many terminals), and what is special about a terminal type, so that an ordinary
+# one costs a single lookup: its keyword table (a dict), or IGNORED and NEWLINES bits (an int).
+_Lexer = tuple[Any, tuple[Any, ...], dict[str, Any]]
+IGNORED, NEWLINES = 1, 2
 
 
-def _lexer_tables(lexer: Any) -> _Lexer:
-    """A state lexer's compiled patterns, keyword tables, ignored and newline types."""
+def _lexer_tables(lexer: Any, blank: str, run: str | None) -> _Lexer:
+    """A state lexer's compiled patterns, keyword tables, ignored and newline types. With a blank
+    run (`_blank_run`), each pattern also takes the run that follows its match, as the driver
+    would skip it at once anyway: one `match` a word instead of two (see `Driver.parse`)."""
     scanner = lexer.scanner  # built on first use
     keywords: dict[str, dict[str, str]] = {}
     for type_, callback in lexer.callback.items():
@@ -48,7 +54,29 @@ def _lexer_tables(lexer: Any) -> _Lexer:
                 raise Unsupported(f"keyword {term.name} has flags")
             table[term.pattern.value] = term.name
         keywords[type_] = table
-    return list(scanner._mres), keywords, frozenset(lexer.ignore_types), frozenset(lexer.newline_types)
+    mres = list(scanner._mres)
+    if run is not None:
+        # `(?:ALTERNATIVES)(?:(?=[BLANKS])RUN)?`: the optional tail cannot change which alternative
+        # matches or how far (it always matches, if only empty), and a non-capturing group leaves
+        # `lastgroup`, the terminal's name, as it was.
+        tail = f"(?:(?=[{re.escape(blank)}])(?:{run}))?"
+        mres = [re.compile(f"(?:{mre.pattern}){tail}", mre.flags) for mre in mres]
+    special: dict[str, Any] = dict(keywords)
+    for type_ in {*lexer.ignore_types, *lexer.newline_types}:
+        if type_ in keywords:
+            raise Unsupported(f"keywords of an ignored or multi-line terminal {type_}")
+        special[type_] = (IGNORED if type_ in lexer.ignore_types else 0) | (
+            NEWLINES if type_ in lexer.newline_types else 0)
+    return mres[0].match, tuple(mres[1:]), special
+
+
+def _further(mres: tuple[Any, ...], text: str, pos: int) -> Any:
+    """The match of a lexer's further patterns at `pos`, if any."""
+    for mre in mres:
+        m = mre.match(text, pos)
+        if m is not None:
+            return m
+    return None
 
 
 class Driver:
@@ -71,15 +99,19 @@ class Driver:
         # plain str (lark keys some by its Token, whose `==` runs in Python).
         reduces = {rule: (len(rule.expansion), callbacks[rule], str(rule.origin.name))
                    for actions in table.states.values() for action, rule in actions.values() if action is not Shift}
-        self._states: dict[int, dict[str, Any]] = {
-            state: {str(sym): (arg if action is Shift else reduces[arg]) for sym, (action, arg) in actions.items()}
-            for state, actions in table.states.items()}
+        states = {state: {str(sym): (arg if action is Shift else reduces[arg])
+                          for sym, (action, arg) in actions.items()}
+                  for state, actions in table.states.items()}
+        # Indexed by state number: a list where the numbers are 0..n-1 (as lark gives them), else the dict.
+        dense = sorted(states) == list(range(len(states)))
+        self._states: Any = [states[i] for i in range(len(states))] if dense else states
         self._start: int = table.start_states[start]
         self._end: int = table.end_states[start]
         self._contextual = contextual.lexers
         self._tables: dict[int, _Lexer] = {}
-        self._lexers: dict[int, _Lexer] = {}  # filled as states are met: lark compiles its lexers lazily too
-        self._blank, self._blank_run = _blank_run(lark, contextual)
+        # Filled as states are met (lark compiles its lexers lazily too); None where not yet.
+        self._lexers: Any = [None] * len(states) if dense else dict.fromkeys(states)
+        self._blank, self._run = _blank_run(lark, contextual)
 
 
     def parse(self, text: str, keep: list[Token] | None = None, lexed: list[int] | None = None) -> Any:
@@ -93,41 +125,45 @@ class Driver:
         push_state, push_value = state_stack.append, value_stack.append
         new_str = str.__new__  # a Token made slot by slot: lark's constructor was a third of the loop
         pos, line, line_start, n, end_state = 0, 1, 0, len(text), self._end
-        blank, blank_run = self._blank, self._blank_run
         while True:
             if pos < n:
-                lexer = lexers.get(state)
+                lexer = lexers[state]
                 if lexer is None:
                     lexer = self._lexer(state)
-                mres, keywords, ignore, newlines = lexer
-                for mre in mres:
-                    m = mre.match(text, pos)
-                    if m is not None:
-                        break
-                else:
-                    return None
-                value = m.group(0)
+                match, further, special = lexer
+                m = match(text, pos)
+                if m is None:
+                    m = _further(further, text, pos)
+                    if m is None:
+                        return None
                 type_ = m.lastgroup
-                end = m.end()
+                value = m.group(type_)  # the word; the match goes on over the blanks after it
+                end = pos + len(value)
                 col = pos - line_start + 1
                 start_line = line
-                if type_ in newlines:
-                    count = value.count("\n")
-                    if count:
-                        line += count
-                        line_start = pos + value.rindex("\n") + 1
-                if type_ in ignore:
-                    pos = end
-                    continue
-                table = keywords.get(type_)
-                if table is not None:
-                    type_ = table.get(value, type_)
+                how = special.get(type_)
+                if how is not None:
+                    if how.__class__ is dict:  # a name that may be a keyword
+                        type_ = how.get(value, type_)
+                    else:
+                        if how & NEWLINES:
+                            count = value.count("\n")
+                            if count:
+                                line += count
+                                line_start = pos + value.rindex("\n") + 1
+                        if how & IGNORED:
+                            pos = m.end()
+                            continue
                 tok = new_str(Token, value)
-                tok.type, tok.value, tok.start_pos, tok.line, tok.column = type_, value, pos, start_line, col
-                tok.end_line, tok.end_column, tok.end_pos = line, end - line_start + 1, end
-                pos = end
-                if pos < n and text[pos] in blank:  # the blanks after a word: see `_blank_run`
-                    pos = blank_run(text, pos).end()
+                tok.type = type_  # one store each: a tuple assignment builds the tuple first
+                tok.value = value
+                tok.start_pos = pos
+                tok.line = start_line
+                tok.column = col
+                tok.end_line = line
+                tok.end_column = end - line_start + 1
+                tok.end_pos = end
+                pos = m.end()  # past the blanks after the word too: see `_blank_run`
                 if keep is not None:
                     keep.append(tok)
                     if lexed is not None:
@@ -167,7 +203,7 @@ class Driver:
         lexer = self._contextual[state]
         tables = self._tables.get(id(lexer))
         if tables is None:
-            tables = self._tables[id(lexer)] = _lexer_tables(lexer)
+            tables = self._tables[id(lexer)] = _lexer_tables(lexer, self._blank, self._run)
         self._lexers[state] = tables
         return tables
 
@@ -178,31 +214,28 @@ class Driver:
         parses to the tree `tokens` made (their `loose` tokens, separators, are not in trees). A
         lexing pass instead of a parse: `fmt`'s check that the layout kept the meaning."""
         lexers, pos, n, k, count = self._lexers, 0, len(text), 0, len(tokens)
-        blank, blank_run = self._blank, self._blank_run
         while pos < n:
             if k == count:
                 return False
             state = states[k]
-            lexer = lexers.get(state)
+            lexer = lexers[state]
             if lexer is None:
                 lexer = self._lexer(state)
-            mres, keywords, ignore, _ = lexer
-            for mre in mres:
-                m = mre.match(text, pos)
-                if m is not None:
-                    break
-            else:
-                return False
+            match, further, special = lexer
+            m = match(text, pos)
+            if m is None:
+                m = _further(further, text, pos)
+                if m is None:
+                    return False
             type_ = m.lastgroup
-            pos = m.end()
-            if type_ in ignore:
-                continue
-            if pos < n and text[pos] in blank:
-                pos = blank_run(text, pos).end()
-            value = m.group(0)
-            table = keywords.get(type_)
-            if table is not None:
-                type_ = table.get(value, type_)
+            pos = m.end()  # past the blanks after the word too
+            value = m.group(type_)
+            how = special.get(type_)
+            if how is not None:
+                if how.__class__ is dict:
+                    type_ = how.get(value, type_)
+                elif how & IGNORED:
+                    continue
             want = tokens[k]
             if type_ != want.type or (type_ != loose and value != want.value):
                 return False
@@ -210,11 +243,12 @@ class Driver:
         return k == count
 
 
-def _blank_run(lark: Lark, contextual: Any) -> tuple[str, Any]:
+def _blank_run(lark: Lark, contextual: Any) -> tuple[str, str | None]:
     """The blank characters no terminal but one ignored, line-free terminal can start with, and
-    that terminal's `match`. At such a character every state's lexer (each holds the ignored
-    terminals) can only match that terminal, so the loop skips the run at once instead of going
-    round for an ignored token: a third of a typical file's matches. ("", None) if none qualify."""
+    that terminal's pattern. At such a character every state's lexer (each holds the ignored
+    terminals) can only match that terminal, so each state's pattern takes the run after a word
+    in the same match instead of going round for an ignored token: a third of a typical file's
+    matches. ("", None) if none qualify."""
     blanks = " \t\f"
     ignored = set(lark.ignore_tokens)
     newline_types = {t for lexer in contextual.lexers.values() for t in lexer.newline_types}
@@ -230,4 +264,4 @@ def _blank_run(lark: Lark, contextual: Any) -> tuple[str, Any]:
         owners.append(ch)
     if chosen is None:
         return "", None
-    return "".join(owners), re.compile(chosen.pattern.to_regexp()).match
+    return "".join(owners), chosen.pattern.to_regexp()
