@@ -19,6 +19,7 @@ import json
 import re
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import bpy
@@ -115,11 +116,16 @@ def load_addon(path: str) -> object:
     return addon
 
 
-def main(request_path: str, out_path: str) -> None:
+def serve(each: Callable[[object, dict], object], request_path: str, out_path: str) -> None:
+    """A Blender script's run: the request's add-on loaded, `each` file of the request answered,
+    the answers written as JSON (what the test reads back)."""
     request = json.loads(Path(request_path).read_text(encoding="utf-8"))
     addon = load_addon(request["addon"])
-    out = [_probe(addon, f["path"], f["frames"]) for f in request["files"]]
-    Path(out_path).write_text(json.dumps(out), encoding="utf-8")
+    Path(out_path).write_text(json.dumps([each(addon, f) for f in request["files"]]), encoding="utf-8")
+
+
+def main(request_path: str, out_path: str) -> None:
+    serve(lambda addon, f: _probe(addon, f["path"], f["frames"]), request_path, out_path)
 
 
 if __name__ == "__main__":

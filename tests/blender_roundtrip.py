@@ -12,13 +12,11 @@ file, the export's path, the scene's range and rate, and the seconds each step t
 
 from __future__ import annotations
 
-import json
 import sys
 import time
-from pathlib import Path
 
 import bpy
-from blender_probe import load_addon
+from blender_probe import serve
 
 
 def _round_trip(addon: object, path: str, export: str) -> dict[str, object]:
@@ -41,10 +39,7 @@ def _round_trip(addon: object, path: str, export: str) -> dict[str, object]:
 
 
 def main(request_path: str, out_path: str) -> None:
-    request = json.loads(Path(request_path).read_text(encoding="utf-8"))
-    addon = load_addon(request["addon"])
-    out = [_round_trip(addon, f["path"], f["export"]) for f in request["files"]]
-    Path(out_path).write_text(json.dumps(out), encoding="utf-8")
+    serve(lambda addon, f: _round_trip(addon, f["path"], f["export"]), request_path, out_path)
 
 
 if __name__ == "__main__":

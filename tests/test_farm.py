@@ -168,20 +168,16 @@ def test_a_batch_compile_of_the_examples_equals_single_compiles(tmp_path: Path, 
 @pytest.fixture(scope="module")
 def takes(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[Path]]:
     """A project declaring `suit`, its calibrated rig, and four simulated .mtake takes."""
+    from test_pipeline import save_calibrated_rig
+
     from marionette_lang.compiler import compile_path
     from marionette_lang.core.diagnostics import Diagnostics
-    from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
-    from marionette_lang.tracking.optics.camera import default_rig, dequantize, quantize, save_rig
     from marionette_lang.tracking.simulator.leds import HUMAN_SEGMENTS, PER_GROUP
     from marionette_lang.tracking.simulator.simulate import simulate_frames
     from marionette_lang.tracking.wire.mtake import MtakeWriter
 
     root = tmp_path_factory.mktemp("farm-takes")
-    grid = grid_lights()
-    uv = default_rig().project(grid)
-    rig, _ = calibrate(grid, dequantize(quantize(uv + np.random.default_rng(5).normal(0, 0.5, uv.shape))),
-                       ["left", "right"])
-    save_rig(root / "rig.json", rig)
+    save_calibrated_rig(root / "rig.json")
     leds = "".join(f"  led {' '.join(str(g * PER_GROUP + k) for k in range(PER_GROUP))} -> {seg}\n"
                    for g, seg in enumerate(HUMAN_SEGMENTS))
     (root / "suit.mar").write_text(f"""marionette 1

@@ -61,14 +61,20 @@ scene walking {{
 """
 
 
+def save_calibrated_rig(path: Path, seed: int = 5, noise: float = 0.5) -> None:
+    """The default two-camera rig calibrated from the grid's lights as the cameras see them (pixel
+    noise of `noise`, then quantised to the wire's units), saved to `path`."""
+    grid = grid_lights()
+    uv = default_rig().project(grid)
+    rig, _ = calibrate(grid, dequantize(quantize(uv + np.random.default_rng(seed).normal(0, noise, uv.shape))),
+                       ["left", "right"])
+    save_rig(path, rig)
+
+
 @pytest.fixture(scope="module")
 def program(tmp_path_factory: pytest.TempPathFactory) -> Program:
     root = tmp_path_factory.mktemp("pipeline")
-    grid = grid_lights()
-    uv = default_rig().project(grid)
-    rig, _ = calibrate(grid, dequantize(quantize(uv + np.random.default_rng(5).normal(0, 0.5, uv.shape))),
-                       ["left", "right"])
-    save_rig(root / "rig.json", rig)
+    save_calibrated_rig(root / "rig.json")
     (root / "s.mar").write_text(SOURCE)
     diags = Diagnostics()
     compiled = compile_path(root / "s.mar", diags)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 import pytest
+from test_pipeline import save_calibrated_rig
 
 from marionette_lang.cli import main
 from marionette_lang.compiler import compile_path
@@ -21,8 +22,6 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.runtime.fk import joint_angles, local_transforms, world_transforms
 from marionette_lang.runtime.skeleton import skeleton
 from marionette_lang.tracking import RECORDINGS
-from marionette_lang.tracking.optics.calibrate import calibrate, grid_lights
-from marionette_lang.tracking.optics.camera import default_rig, dequantize, quantize, save_rig
 from marionette_lang.tracking.simulator.leds import garment
 from marionette_lang.tracking.simulator.simulate import simulate_frames
 from marionette_lang.tracking.solving.pipeline import named_tracker, process_take
@@ -86,12 +85,8 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     data, _ = simulate_frames(walk.scene("w"), "ann", 120.0, 0.3, True, 0.0, seed=1)
     with MtakeWriter(root / "walk.mtake", {"rate": 120.0}) as writer:
         writer.write_frames(data)
-    grid = grid_lights()
-    uv = default_rig().project(grid)
-    rig, _ = calibrate(grid, dequantize(quantize(uv + np.random.default_rng(11).normal(0.0, 0.3, uv.shape))),
-                       names=["left", "right"])
     (root / "calib").mkdir()
-    save_rig(root / "calib/rig.json", rig)
+    save_calibrated_rig(root / "calib/rig.json", seed=11, noise=0.3)
     body = walk.scene("w").figures[0].body
     wear = garment(body)
     leds = "\n".join(f"  led {' '.join(str(i) for i in np.flatnonzero(wear.group == g))} -> {body.names[s]}"
