@@ -242,14 +242,21 @@ def big(tmp_path: Path) -> Path:
 @pytest.mark.parametrize("moment", [_ours, _pxr_saving], ids=["building", "saving"])
 def test_a_signal_mid_write_leaves_the_old_output_and_no_temporary_file(
         big: Path, sig: signal.Signals, status: int, moment: Callable[[list[str]], bool]) -> None:
-    child = _compile(big)
-    try:
-        caught = _caught(child, big, moment)
-        child.send_signal(sig)
-        _, err = child.communicate(timeout=PATIENCE)
-    finally:
-        if child.poll() is None:
-            child.kill()
+    for _attempt in range(3):
+        child = _compile(big)
+        try:
+            caught = _caught(child, big, moment)
+            child.send_signal(sig)
+            _, err = child.communicate(timeout=PATIENCE)
+        finally:
+            if child.poll() is None:
+                child.kill()
+        # Caught in the compile's last instants (a loaded host can hold this test past them), the
+        # signal lands after the rename: a finished compile, which tests nothing. Try again; a
+        # compile that ignored the signal would finish every time and fail below.
+        if child.returncode != 0:
+            break
+        (big / "big.usda").write_text("the old output\n")
     assert caught and child.returncode == status, (caught, child.returncode, err)
     assert "Traceback" not in err, err
     assert temporaries(big) == []
