@@ -30,6 +30,7 @@ from marionette_lang.core.diagnostics import Diagnostics
 from marionette_lang.core.ir import Figure, Scene
 from marionette_lang.runtime.evaluate import Posed, figure_cloud, figure_sticks, pose_figure
 from marionette_lang.runtime.skinning import pose_points, pose_vectors
+from marionette_lang.usd.geometry import JOINT_PRIMVAR
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.mar"))
@@ -137,23 +138,38 @@ def joint_index(stage: Usd.Stage, figure: str) -> dict[str, int]:
     return {str(j).rsplit("/", 1)[-1]: i for i, j in enumerate(joints)}
 
 
+def file_joints(stage: Usd.Stage, figure: str) -> np.ndarray:
+    """Each cloud point's joint (`primvars:marionette:joint`, an index into the Skeleton's
+    joints), Points after Points as a depth-first walk of `Cloud` meets them."""
+    return np.concatenate([np.array(c.GetAttribute(JOINT_PRIMVAR).Get(), dtype=np.int64)
+                           for c in children(stage, figure, "Cloud")] or [np.zeros(0, np.int64)])
+
+
+def runtime_order(stage: Usd.Stage, figure: str) -> np.ndarray:
+    """The permutation taking the file's cloud points to the runtime's order, by joint: a still
+    subtree's points ride in the Points of the joint it hangs from (`usd.geometry.rigid_anchors`),
+    after that joint's own, so the file groups them by Points; each joint's points keep their order."""
+    return np.argsort(file_joints(stage, figure), kind="stable")
+
+
 def owners(stage: Usd.Stage, figure: str, prim: str) -> np.ndarray:
-    """The joint each point of the prim's children follows: its child's segment's joint."""
-    index = joint_index(stage, figure)
-    return np.concatenate([np.full(len(UsdGeom.PointBased(c).GetPointsAttr().Get()), index[c.GetName()])
-                           for c in children(stage, figure, prim)] or [np.zeros(0, int)])
+    """The joint each cloud point follows, in the runtime's order."""
+    return file_joints(stage, figure)[runtime_order(stage, figure)]
 
 
 def evaluated(stage: Usd.Stage, figure: str, prim: str, frame: float, attr: str = "points") -> np.ndarray:
     """pxr's evaluation of the children's points (or normals, rotated only) at `frame`, in the
-    SkelRoot's space: each child's authored values through its transform relative to the figure."""
+    SkelRoot's space: each child's authored values through its transform relative to the figure;
+    the cloud's in the runtime's order."""
     cache, root = UsdGeom.XformCache(Usd.TimeCode(frame)), stage.GetPrimAtPath(figure)
     out = []
     for child in children(stage, figure, prim):
         m = np.array(cache.ComputeRelativeTransform(child, root)[0])  # row vectors
         values = vec3(child.GetAttribute(attr).Get(Usd.TimeCode(frame)))
         out.append(values @ m[:3, :3] + (m[3, :3] if attr == "points" else 0.0))
-    return np.concatenate(out) if out else np.zeros((0, 3))
+    if not out:
+        return np.zeros((0, 3))
+    return np.concatenate(out)[runtime_order(stage, figure)] if prim == "Cloud" else np.concatenate(out)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -454,7 +470,8 @@ def _damaged(tmp_path: Path, good: Path, edit: Callable[[Sdf.Layer], None]) -> P
 
 
 @pytest.mark.parametrize("prim,attr", [("Cloud", "points"), ("Cloud", "normals"), ("Cloud", "primvars:displayColor"),
-                                       ("Cloud", "widths"), ("Sticks", "points"), ("Sticks", "curveVertexCounts")])
+                                       ("Cloud", "widths"), ("Cloud", JOINT_PRIMVAR), ("Sticks", "points"),
+                                       ("Sticks", "curveVertexCounts")])
 def test_selfcheck_catches_a_wrong_sized_geometry_array(tmp_path: Path, prim: str, attr: str) -> None:
     from marionette_lang.usd.selfcheck import SelfCheckError, check_layer
     from marionette_lang.usd.writer import scene_arrays, write_scene
@@ -558,9 +575,11 @@ def _styled(tmp_path: Path, name: str, points: int = 6000, seed: int = 7) -> Pat
 
 
 def _cloud(path: Path, figure: str, attr: str = "points") -> np.ndarray:
-    """An attribute of the figure's cloud children, one after the other (points in their joints' frames)."""
+    """An attribute of the figure's cloud children, one after the other, in the runtime's order
+    (points as authored: in their Points' joint's frame)."""
     stage = Usd.Stage.Open(str(path))
-    return np.concatenate([vec3(c.GetAttribute(attr).Get()) for c in children(stage, f"/s/{figure}", "Cloud")])
+    values = np.concatenate([vec3(c.GetAttribute(attr).Get()) for c in children(stage, f"/s/{figure}", "Cloud")])
+    return values[runtime_order(stage, f"/s/{figure}")]
 
 
 def test_cloud_is_deterministic_for_a_seed_and_differs_for_another(tmp_path: Path) -> None:
@@ -590,12 +609,22 @@ def _ellipsoid_volumes(figure: Figure) -> np.ndarray:
 
 
 def _segment_frames(path: Path, figure: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[str]]:
-    """The cloud's points and normals in their joints' frames (as its children are authored), each
-    point's joint (its child's segment's), and the joint paths."""
+    """The cloud's points and normals in their own joints' frames, each point's joint, and the
+    joint paths, from pxr alone: each point posed by pxr at the first frame, then brought back by
+    the inverse of its joint's skeleton-space transform (UsdSkel's own), since a still subtree's
+    points are authored in the frame of the joint it hangs from."""
     stage = Usd.Stage.Open(str(path))
-    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"/s/{figure}/Skeleton"))
+    root = f"/s/{figure}"
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath(f"{root}/Skeleton"))
     joints = [str(j) for j in skel.GetJointsAttr().Get()]
-    return _cloud(path, figure), _cloud(path, figure, "normals"), owners(stage, f"/s/{figure}", "Cloud"), joints
+    start = stage.GetStartTimeCode()
+    query = UsdSkel.Cache().GetSkelQuery(skel)
+    world = np.array(query.ComputeJointSkelTransforms(Usd.TimeCode(start)))  # (J, 4, 4) row vectors
+    owner = owners(stage, root, "Cloud")
+    rot, at = world[owner, :3, :3], world[owner, 3, :3]
+    points = np.einsum("nj,nij->ni", evaluated(stage, root, "Cloud", start) - at, rot)  # (p - t) R^T, row vectors
+    normals = np.einsum("nj,nij->ni", evaluated(stage, root, "Cloud", start, "normals"), rot)
+    return points, normals, owner, joints
 
 
 @pytest.fixture(scope="module")
@@ -765,3 +794,72 @@ def test_a_deep_chain_restarts_its_nesting_and_still_poses_as_the_runtime(tmp_pa
     for i, frame in enumerate(frames):
         err = np.abs(evaluated(stage, "/s/c", "Cloud", frame) - rt.points("Cloud", i)).max()
         assert err < TOL, f"frame {frame}: pxr and runtime differ by {err:.2e} m"
+
+
+def _anchor_paths(stage: Usd.Stage, figure: str) -> dict[str, str]:
+    """Each joint path -> the joint path whose Points holds its points, worked out from the
+    Skeleton's animation as pxr reads it: a joint whose local transform changes over the frames,
+    or with such a joint below it, holds its own; any other rides with its parent's."""
+    anim = UsdSkel.Animation(stage.GetPrimAtPath(f"{figure}/Skeleton/Motion"))
+    joints = [str(j) for j in anim.GetJointsAttr().Get()]
+    times = anim.GetRotationsAttr().GetTimeSamples()
+    rot = np.array([np.array(anim.GetRotationsAttr().Get(t), dtype=np.float64) for t in times])
+    at = np.array([np.array(anim.GetTranslationsAttr().Get(t), dtype=np.float64) for t in times])
+    moves = {j for k, j in enumerate(joints) if "/" not in j or np.ptp(rot[:, k], axis=0).max() > 1e-7
+             or np.ptp(at[:, k], axis=0).max() > 0}
+    moving = {p for j in moves for p in ["/".join(j.split("/")[:n]) for n in range(1, j.count("/") + 2)]}
+    return {j: j if j in moving else next(a for a in ("/".join(j.split("/")[:n]) for n in range(j.count("/"), 0, -1))
+                                          if a in moving) for j in joints}
+
+
+def test_a_still_subtree_rides_in_the_points_of_the_joint_it_hangs_from(example: Example) -> None:
+    """The cloud has a Points per rigid part: every point's joint (its `primvars:marionette:joint`)
+    is its Points' own joint or one that never moves against it, as the animation says."""
+    stage = Usd.Stage.Open(str(example.skinned))
+    for name in example.figures:
+        figure = f"/{example.scene.name}/{name}"
+        anchors = _anchor_paths(stage, figure)
+        joints = list(anchors)
+        held = 0
+        for part in children(stage, figure, "Cloud"):
+            own = str(part.GetParent().GetPath()).split("/Cloud/", 1)[1]
+            riding = {joints[j] for j in np.unique(np.array(part.GetAttribute(JOINT_PRIMVAR).Get()))}
+            assert {anchors[j] for j in riding} == {j for j in joints if j.endswith("/" + part.GetName())
+                                                    or j == part.GetName()}, (part.GetPath(), own, riding)
+            held += len(riding - {anchors[j] for j in riding})
+        if name in ("wendy", "sam"):
+            assert held > 0, "walk.mar holds still hands and feet in their forearms' and legs' Points"
+
+
+FLAT = """class flat {{
+{segments}}}
+pose turned for flat {{ s3 y 40deg }}
+script turn for flat {{
+  fps 30
+  key rest then 3
+  key turned
+}}
+scene s {{
+  frames 0..3
+  style cloud {{ points 400 seed 2 }}
+  figure w : flat {{ {play} }}
+}}
+"""
+
+
+@pytest.mark.parametrize("play", ["", "play turn from 0"])
+def test_a_still_figure_is_one_points_and_a_turning_segment_its_own(tmp_path: Path, play: str) -> None:
+    """Nothing moves: the whole cloud is the root's one Points (in the root's frame). One segment
+    turns: it gets its own Xform and Points, the rest stay with the root; pxr poses both as the runtime."""
+    src, out = tmp_path / "flat.mar", tmp_path / "flat.usda"
+    segments = "".join(f"  segment s{i} parent root length 10cm radius 2cm\n" for i in range(8))
+    src.write_text(FLAT.format(segments=segments, play=play), encoding="utf-8")
+    assert cli_main(["compile", str(src), "-o", str(out)]) == 0
+    stage = Usd.Stage.Open(str(out))
+    parts = [str(p.GetPath()) for p in children(stage, "/s/w", "Cloud")]
+    assert parts == ["/s/w/Cloud/root/root", *(["/s/w/Cloud/root/s3/s3"] if play else [])]
+    scene = compile_scene(src)
+    rt = runtime(scene.figures[0], np.arange(scene.start, scene.end + 1, dtype=np.float64))
+    assert np.array_equal(owners(stage, "/s/w", "Cloud"), rt.local["Cloud"][1])
+    for i, frame in enumerate(range(scene.start, scene.end + 1)):
+        assert np.abs(evaluated(stage, "/s/w", "Cloud", frame) - rt.points("Cloud", i)).max() < TOL

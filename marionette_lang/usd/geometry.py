@@ -28,7 +28,8 @@ from marionette_lang.runtime.evaluate import figure_cloud, figure_sticks
 from marionette_lang.runtime.rotations import continuous, matrix_quaternions
 from marionette_lang.runtime.skeleton import Skeleton
 from marionette_lang.runtime.skinning import runs
-from marionette_lang.usd.held import Held, held_all, write_held
+from marionette_lang.usd import held
+from marionette_lang.usd.held import Held, write_held
 from marionette_lang.usd.material import MATERIAL, bind_material, write_material
 from marionette_lang.usd.specs import attr
 
@@ -40,6 +41,7 @@ XFORM_OPS = ("xformOp:translate", "xformOp:orient")
 # every line, time samples included) stays bounded on a hostile 20,000-deep chain.
 NEST_DEPTH = 32
 ORIENT_DIGITS = 9  # decimals of the orientations' quaternions
+JOINT_PRIMVAR = "primvars:marionette:joint"  # each cloud point's joint, an index into the Skeleton's joints
 
 T = Sdf.ValueTypeNames
 
@@ -151,22 +153,30 @@ class Motion:
         # joint turned 0.01 rad from its axis is off by 7e-6 (1e-15 from a quatd). Rounded to
         # ORIENT_DIGITS decimals (a rotation within 1e-9), so the text holds no 17-digit numbers.
         self._orients = np.ascontiguousarray(np.swapaxes(np.round(rotations, ORIENT_DIGITS), 0, 1)) + 0.0  # (J, F, 4)
+        self._local: dict[int, tuple[Held, Held]] = {}  # joint -> (translate, orient), by `prepare`
 
     @cached_property
-    def _local(self) -> tuple[list[Held], list[Held]]:
-        """Every joint's local translate and orient, held, in two passes over all joints at once."""
-        return held_all(self._translations, Vt.Vec3fArray.FromNumpy), held_all(self._orients, Vt.QuatdArray.FromNumpy)
+    def still(self) -> np.ndarray:
+        """(J,) bool: the joints whose local transform never changes over the frames (as written)."""
+        return held.still(self._translations) & held.still(self._orients)
+
+    def prepare(self, joints: list[int]) -> None:
+        """Hold the local translate and orient of `joints`, the ones given Xforms, in two passes
+        over them all at once (a body's other joints are never asked for)."""
+        translates = held.held_all(self._translations, Vt.Vec3fArray.FromNumpy, joints)
+        orients = held.held_all(self._orients, Vt.QuatdArray.FromNumpy, joints)
+        self._local = dict(zip(joints, zip(translates, orients, strict=True), strict=True))
 
     def translate(self, joint: int, skeleton_space: bool = False) -> Held:
         if skeleton_space:
-            return held_all(_f32(self.world[None, :, joint, :3, 3]), Vt.Vec3fArray.FromNumpy)[0]
-        return self._local[0][joint]
+            return held.held_all(_f32(self.world[None, :, joint, :3, 3]), Vt.Vec3fArray.FromNumpy)[0]
+        return self._local[joint][0]
 
     def orient(self, joint: int, skeleton_space: bool = False) -> Held:
         if skeleton_space:
             quats = continuous(matrix_quaternions(self.world[:, joint, :3, :3]))
-            return held_all(np.round(quats, ORIENT_DIGITS)[None] + 0.0, Vt.QuatdArray.FromNumpy)[0]
-        return self._local[1][joint]
+            return held.held_all(np.round(quats, ORIENT_DIGITS)[None] + 0.0, Vt.QuatdArray.FromNumpy)[0]
+        return self._local[joint][1]
 
 
 def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion, skeleton_space: bool) -> None:
@@ -179,14 +189,17 @@ def _animate(layer: Sdf.Layer, prim: Sdf.PrimSpec, joint: int, move: Motion, ske
 
 
 def _points(prim: Sdf.PrimSpec, points: np.ndarray, normals: np.ndarray, colors: np.ndarray,
-            extent: Vt.Vec3fArray) -> tuple[Sdf.Path, Sdf.Path, Sdf.Path]:
-    """A cloud Points' per-point arrays (float32, contiguous) and extent; the paths of its points,
-    normals and extent."""
+            extent: Vt.Vec3fArray, joints: np.ndarray) -> tuple[Sdf.Path, Sdf.Path, Sdf.Path]:
+    """A cloud Points' per-point arrays (float32, contiguous), the joint each point rides on
+    (`primvars:marionette:joint`, an index into the Skeleton's `joints`) and its extent; the paths
+    of its points, normals and extent."""
     # One width per point rather than a constant one: UsdGeom's own extent computation for
     # Points (UsdGeomPoints::ComputeExtent) takes only per-point widths.
     widths = np.full(len(points), CLOUD_WIDTH, dtype=np.float32)
     attr(prim, "widths", T.FloatArray, Vt.FloatArray.FromNumpy(widths), interpolation=UsdGeom.Tokens.vertex)
     attr(prim, "primvars:displayColor", T.Color3fArray, Vt.Vec3fArray.FromNumpy(colors),
+         interpolation=UsdGeom.Tokens.vertex)
+    attr(prim, JOINT_PRIMVAR, T.IntArray, Vt.IntArray.FromNumpy(np.ascontiguousarray(joints, dtype=np.int32)),
          interpolation=UsdGeom.Tokens.vertex)
     path = attr(prim, "points", T.Point3fArray, Vt.Vec3fArray.FromNumpy(points)).path
     normal_path = attr(prim, "normals", T.Normal3fArray, Vt.Vec3fArray.FromNumpy(normals),
@@ -214,7 +227,7 @@ def _baked(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, bind: np.
         rest = _rigid(bind[part.joint], local)
         points, normal_path, extent = _points(prim, _f32(rest), _f32(_rigid(bind[part.joint], normals, False)),
                                               _f32(geo.cloud_colors[part.start:part.stop]),
-                                              _extent(rest, CLOUD_WIDTH))
+                                              _extent(rest, CLOUD_WIDTH), np.full(len(local), part.joint))
         for t, m in zip(move.times, move.world[:, part.joint], strict=True):
             posed = _rigid(m, local)
             set_sample(points, t, _vec3(posed))
@@ -222,25 +235,69 @@ def _baked(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, bind: np.
             set_sample(extent, t, _extent(posed, CLOUD_WIDTH))
 
 
+def rigid_anchors(parents: np.ndarray, still: np.ndarray) -> np.ndarray:
+    """Each joint's anchor: the joint itself where it, or any joint below it, moves against its
+    parent (and the root); otherwise its parent's anchor. A subtree in which no joint ever moves
+    against its parent is rigid with the joint it hangs from, so its points ride in that joint's
+    Points, in that joint's frame: one prim for what never moves apart, not one a segment (a
+    still figure of 100,000 segments is one Points). An anchor's parent is an anchor too."""
+    up = parents.tolist()
+    moves = (~still | (parents < 0)).tolist()
+    for j in range(len(up) - 1, 0, -1):  # parents come before their children
+        if moves[j] and up[j] >= 0:
+            moves[up[j]] = True
+    anchor = list(range(len(up)))
+    for j, parent in enumerate(up):
+        if not moves[j]:
+            anchor[j] = anchor[parent]
+    return np.array(anchor, dtype=np.int64)
+
+
+def _anchored(geo: FigureGeometry, anchors: np.ndarray,
+              world: np.ndarray) -> tuple[list[Part], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cloud regrouped by anchor (anchors in joint order, each one's points in joint order):
+    the parts, and per point its place and normal in its anchor's frame, colour and joint. A
+    folded joint's points go through its constant transform from the anchor (`world` is one
+    frame's, skeleton space); an anchor's own points are untouched."""
+    joint = geo.cloud_joint
+    order = np.argsort(anchors[joint], kind="stable")
+    joint = joint[order]
+    local, normals = geo.cloud_local[order], geo.cloud_normals[order]
+    folded = anchors[joint] != joint
+    if folded.any():
+        a, j = anchors[joint[folded]], joint[folded]
+        rot = world[a, :3, :3].swapaxes(-1, -2)  # the anchor's inverse rotation
+        rel_r = rot @ world[j, :3, :3]
+        rel_t = np.einsum("nij,nj->ni", rot, world[j, :3, 3] - world[a, :3, 3])
+        local[folded] = np.einsum("nij,nj->ni", rel_r, local[folded]) + rel_t
+        normals[folded] = np.einsum("nij,nj->ni", rel_r, normals[folded])
+    parts = [Part(geo.joint_names[j], j, a, b) for a, b, j in runs(anchors[joint])]
+    return parts, local, normals, geo.cloud_colors[order], joint
+
+
 def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, parents: np.ndarray,
                 move: Motion) -> None:
-    """An Xform per joint with points in its subtree, nested as the joints are and moved by the
-    joint's local transform, each holding first its segment's Points (named after the segment,
-    so unique among its siblings, the child segments' Xforms): a joint's constant offset from its
-    parent is then written once, and only what turns is sampled. Past NEST_DEPTH levels a joint's
-    Xform starts again under `Cloud`, with its skeleton-space transform."""
-    order = geo.cloud_parts()
+    """An Xform per anchor joint (`rigid_anchors`) with points in its subtree, nested as the
+    joints are and moved by the joint's local transform, each holding first its Points (named
+    after its segment, so unique among its siblings, the child segments' Xforms): a joint's
+    constant offset from its parent is then written once, and only what turns is sampled. Past
+    NEST_DEPTH levels a joint's Xform starts again under `Cloud`, with its skeleton-space
+    transform."""
+    anchors = rigid_anchors(parents, move.still)
+    order, local, normals, colors, joints = _anchored(geo, anchors, move.world[0])
     parts = {p.joint: (i, p) for i, p in enumerate(order)}
-    local, normals, colors = _f32(geo.cloud_local), _f32(geo.cloud_normals), _f32(geo.cloud_colors)
-    extents = _extents(geo.cloud_local, order, CLOUD_WIDTH)
+    extents = _extents(local, order, CLOUD_WIDTH)
+    local, normals, colors = _f32(local), _f32(normals), _f32(colors)
     depth = np.zeros(len(parents), dtype=np.int64)
     needed = np.zeros(len(parents), dtype=bool)
     for j in parts:
         while j >= 0 and not needed[j]:
             needed[j] = True
             j = int(parents[j])
+    xforms = np.flatnonzero(needed).tolist()  # parents before children, siblings in order
+    move.prepare(xforms)
     specs: dict[int, Sdf.PrimSpec] = {}
-    for j in np.flatnonzero(needed).tolist():  # parents before children, siblings in order
+    for j in xforms:
         up = int(parents[j])
         depth[j] = 0 if up < 0 or depth[up] + 1 == NEST_DEPTH else depth[up] + 1
         restart = up >= 0 and depth[j] == 0
@@ -251,7 +308,7 @@ def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, pare
             i, part = parts[j]
             span = slice(part.start, part.stop)
             _points(Sdf.PrimSpec(xform, geo.joint_names[j], Sdf.SpecifierDef, "Points"), local[span], normals[span],
-                    colors[span], extents[i])
+                    colors[span], extents[i], joints[span])
 
 
 def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:

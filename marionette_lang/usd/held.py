@@ -25,14 +25,23 @@ class Held:
     values: list[object]  # the sampled frames' values
 
 
-def held_all(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]]) -> list[Held]:
-    """`values` (J, F, k), one row of frames per joint, as a `Held` each; `to_vt` makes a Vt array."""
+def still(values: np.ndarray) -> np.ndarray:
+    """(J,) bool: which rows of `values` (J, F, k) hold one value over all frames."""
+    return np.all(values[:, 1:] == values[:, :-1], axis=(1, 2))
+
+
+def held_all(values: np.ndarray, to_vt: Callable[[np.ndarray], Sequence[object]],
+             rows: Sequence[int] | None = None) -> list[Held]:
+    """`values` (J, F, k), one row of frames per joint, as a `Held` each (or for `rows` only, in
+    their order); `to_vt` makes a Vt array."""
+    if rows is not None:
+        values = values[np.asarray(rows, dtype=np.int64)]
     same = np.all(values[:, 1:] == values[:, :-1], axis=2)  # (J, F - 1)
-    still = same.all(axis=1)
+    constant = same.all(axis=1)
     keep = np.ones(values.shape[:2], dtype=bool)
     keep[:, 1:-1] = ~(same[:, :-1] & same[:, 1:])
     firsts, none = to_vt(values[:, 0]), np.zeros(values.shape[1], dtype=bool)
-    return [Held(firsts[j], none, []) if still[j] else Held(None, keep[j], list(to_vt(values[j][keep[j]])))
+    return [Held(firsts[j], none, []) if constant[j] else Held(None, keep[j], list(to_vt(values[j][keep[j]])))
             for j in range(len(values))]
 
 

@@ -12,7 +12,7 @@ from pxr import Sdf
 
 from marionette_lang.core.ir import Scene
 from marionette_lang.usd.arrays import FigureArrays
-from marionette_lang.usd.geometry import XFORM_OPS, expected_counts
+from marionette_lang.usd.geometry import JOINT_PRIMVAR, XFORM_OPS, expected_counts
 
 
 class SelfCheckError(RuntimeError):
@@ -51,8 +51,9 @@ def check_layer(path: Path, scene: Scene, arrays: list[FigureArrays], bake: bool
                 raise SelfCheckError(f"{attr_path} at {bad}: wrong number of joints")
         cloud_count, stick_count = expected_counts(figure, arr.skel)
         root = Sdf.Path(f"/{scene.name}/{figure.name}")
-        cloud = _check_parts(layer, root.AppendChild("Cloud"), "Points", ("normals", "widths", "primvars:displayColor"),
-                             ("points", "normals"), expected, bake)
+        cloud = _check_parts(layer, root.AppendChild("Cloud"), "Points",
+                             ("normals", "widths", "primvars:displayColor", JOINT_PRIMVAR), ("points", "normals"),
+                             expected, bake)
         if sum(cloud) != cloud_count:
             raise SelfCheckError(f"{root}/Cloud: {sum(cloud)} points in its children, expected {cloud_count}")
         _check_sticks(layer, root.AppendChild("Sticks"), stick_count, expected)

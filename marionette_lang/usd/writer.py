@@ -154,7 +154,18 @@ def scene_arrays(scene: Scene) -> list[FigureArrays]:
 
 
 def write_scene(scene: Scene, out: Path, bake: bool = False) -> None:
-    """Write `scene` to `out` via a temporary file in the same folder, checked, then renamed."""
+    """Write `scene` to `out` via a temporary file in the same folder, checked, then renamed.
+
+    The cyclic collector is paused meanwhile, as for the front end (`compiler.collector`): the
+    writer makes arrays and specs, no cycles, and with a large scene's IR alive each automatic
+    collection would walk all of it again (a fifth of the writing time at 100,000 segments)."""
+    from marionette_lang.compiler.collector import paused
+
+    with paused():
+        _write_scene(scene, out, bake)
+
+
+def _write_scene(scene: Scene, out: Path, bake: bool) -> None:
     from marionette_lang.usd.selfcheck import check_layer
 
     fmt = FORMATS[out.suffix.lower()]
