@@ -1,17 +1,19 @@
 """Each figure's `Cloud` and `Sticks`, made to play the same in pxr, Blender and TinyUSDZ (issue 15).
 
-`Cloud` is an Xform under the figure's SkelRoot holding one `UsdGeom.Points` per segment with
-points, named after the segment: its points in its joint's frame, its `xformOp:translate`
-(float3) and `xformOp:orient` (quatd) that joint's skeleton-space transform at every frame, so
-any consumer poses `skel[j] @ p` from transforms alone: rigid skinning written out, which is
-what `runtime.skinning.pose_points` computes (Blender skins only meshes, so a skinned Points
-stayed frozen there). `Sticks` is one `UsdGeom.BasisCurves`, a linear two-vertex curve per
-stick, whose ends (joints' places) are sampled at every frame: one array a frame, where a prim
-per stick would make a figure of 100,000 segments 100,000 prims. docs/usd.md "Cloud and Sticks"
-has the measurements behind the choice.
+`Cloud` is an Xform under the figure's SkelRoot holding a tree of joint Xforms, nested as the
+joints are, each moved by its joint's local transform (`xformOp:translate` float3 and
+`xformOp:orient` quatd, a still value written once): any consumer then poses `skel[j] @ p` from
+transforms alone, rigid skinning written out, which is what `runtime.skinning.pose_points`
+computes (Blender skins only meshes, so a skinned Points stayed frozen there). Only joints that
+move, or carry a joint that does, get an Xform; each holds a `UsdGeom.Points` with its segment's
+points and those of the still joints below it (`rigid_anchors`), every point naming its joint.
+`Sticks` is one `UsdGeom.BasisCurves`, a linear two-vertex curve per stick, whose ends (joints'
+places) are sampled at every frame: one array a frame, where a prim per stick would make a
+figure of 100,000 segments 100,000 prims. docs/usd.md "Cloud and Sticks" has the measurements
+behind the choices.
 
-`--bake` writes the cloud's children without transforms: their posed points (and normals, and
-extents) in skeleton space at every frame. The sticks are the same either way.
+`--bake` writes the cloud's children without transforms: a Points per segment, its posed points
+(and normals, and extents) in skeleton space at every frame. The sticks are the same either way.
 """
 
 from __future__ import annotations
@@ -48,7 +50,8 @@ T = Sdf.ValueTypeNames
 
 @dataclass(frozen=True)
 class Part:
-    """One child prim: the segment it draws (its name and joint) and its points, `[start, stop)`."""
+    """One cloud Points: the joint it rides on (and its segment's name) and its points, `[start, stop)`
+    (baked, a segment's own; otherwise its joint's and those of the still joints it carries)."""
 
     name: str
     joint: int
