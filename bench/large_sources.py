@@ -88,6 +88,7 @@ def run() -> Row:
         details.append(f"{name}: {fmt_s(d.median)} CPU, {fmt_s(dw)} wall; with lark's loop {fmt_s(b.median)} CPU, "
                        f"{fmt_s(bw)} wall ({b.median / d.median:.2f}x).")
     details.append(_phases(work / "100000_segments.mar"))
+    details.append(_compile_phases(work / "100000_segments.mar", work / "phases.usdc"))
     return Row("13c", "large sources: check, fmt, compile", f"{worst} (the slowest)", f"{worst}, lark's loop",
                subject, baseline, "subject / baseline", subject.median / baseline.median,
                f"(subject <= {TARGET:g} s CPU)", subject.median <= TARGET, details)
@@ -103,6 +104,52 @@ def _phases(path: object) -> str:
              "a bare regex loop over the lexemes"]
     parts = ", ".join(f"{n} {fmt_s(float(v))}" for n, v in zip(names, out, strict=True))
     return f"fmt of 100,000 segments in process, CPU by stage (interpreter start and imports aside): {parts}."
+
+
+def _compile_phases(path: Path, out: Path) -> str:
+    """Where `compile` of 100,000 segments spends its CPU, stage by stage, in a fresh interpreter:
+    the imports, the front end, the arrays, and the USD layer's build, save and read-back."""
+    got = subprocess.run([sys.executable, "-m", "bench.large_sources", "--compile-phases", str(path), str(out)],
+                         check=True, capture_output=True, text=True).stdout.split()
+    names = ["imports", "front end", "arrays", "layer build", "save", "self-check"]
+    parts = ", ".join(f"{n} {fmt_s(float(v))}" for n, v in zip(names, got, strict=True))
+    return f"compile of 100,000 segments in process, CPU by stage: {parts}."
+
+
+def _compile_phase_times(path: str, out: str) -> list[float]:
+    clock = time.process_time
+    start = clock()
+    from pxr import Sdf
+
+    from marionette_lang.compiler import compile_path
+    from marionette_lang.compiler.collector import paused
+    from marionette_lang.core.diagnostics import Diagnostics
+    from marionette_lang.usd.selfcheck import check_layer
+    from marionette_lang.usd.writer import build_layer, scene_arrays
+
+    times = [clock() - start]
+    start = clock()
+    program = compile_path(path, Diagnostics())
+    assert program is not None
+    scene = program.scene(program.root_scenes[0])
+    times.append(clock() - start)
+    with paused():  # as write_scene runs
+        start = clock()
+        arrays = scene_arrays(scene)
+        times.append(clock() - start)
+        start = clock()
+        layer = Sdf.Layer.CreateNew(out)
+        build_layer(layer, scene, arrays)
+        times.append(clock() - start)
+        start = clock()
+        layer.Save()
+        del layer
+        times.append(clock() - start)
+        start = clock()
+        check_layer(Path(out), scene, arrays)
+        times.append(clock() - start)
+    Path(out).unlink()
+    return times
 
 
 def _phase_times(path: str) -> list[float]:
@@ -145,5 +192,7 @@ def _phase_times(path: str) -> list[float]:
 if __name__ == "__main__":  # one row alone: python -m bench.large_sources
     if sys.argv[1:2] == ["--phases"]:
         print(" ".join(f"{t:.4f}" for t in _phase_times(sys.argv[2])))
+    elif sys.argv[1:2] == ["--compile-phases"]:
+        print(" ".join(f"{t:.4f}" for t in _compile_phase_times(sys.argv[2], sys.argv[3])))
     else:
         print(run())
