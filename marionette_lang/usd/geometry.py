@@ -316,8 +316,7 @@ def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, pare
 
 def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:
     """(N, 3) points in their joints' frames through (F, J, 4, 4) transforms: (F, N, 3)."""
-    m = world[:, joints]
-    return np.einsum("fnij,nj->fni", m[..., :3, :3], local) + m[..., :3, 3]
+    return np.einsum("fnij,nj->fni", world[:, :, :3, :3][:, joints], local) + world[:, :, :3, 3][:, joints]
 
 
 def _sticks(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
