@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from marionette_lang.runtime.rotations import euler_matrices
+from marionette_lang.runtime.rotations import euler_entries
 from marionette_lang.runtime.skeleton import Skeleton
 
 
@@ -31,12 +31,14 @@ def joint_angles(skel: Skeleton, segment_angles: np.ndarray) -> np.ndarray:
 def local_transforms(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) -> np.ndarray:
     """(F, J, 3) joint angles and (F, 3) root translation -> (F, J, 4, 4) local transforms."""
     frames = angles.shape[0]
-    local = np.zeros((4, 4, skel.size, frames)).transpose(3, 2, 0, 1)  # see the layout note above
-    local[..., :3, :3] = euler_matrices(angles)
-    local[..., 2, 3] = skel.offsets
-    local[:, 0, :3, 3] = root_at
-    local[..., 3, 3] = 1.0
-    return local
+    local = np.zeros((4, 4, skel.size, frames))  # see the layout note above
+    rows = np.ascontiguousarray(angles.transpose(2, 1, 0))  # (3, J, F): each entry a contiguous store
+    for k, entry in enumerate(euler_entries(rows[0], rows[1], rows[2])):
+        local[k // 3, k % 3] = entry
+    local[2, 3] = skel.offsets[:, None]
+    local[:3, 3, 0] = np.asarray(root_at).T
+    local[3, 3] = 1.0
+    return local.transpose(3, 2, 0, 1)
 
 
 def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | None = None) -> np.ndarray:
@@ -57,12 +59,7 @@ def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | 
     out[:, :, 0] = root.transpose(1, 2, 0)
     levels = _levels(skel.parents) if joints > 64 else None
     if levels is not None and len(levels) * 4 < joints:  # a wide tree: compose each depth's joints together
-        for kids, parents in levels:
-            out[:3, :, kids] = np.einsum("acjf,cbjf->abjf", out[:3, :3, parents], rows[:, :, kids])
-            out[:3, 3, kids] += out[:3, 3, parents]
-        out[3, :3] = 0.0
-        out[3, 3] = 1.0
-        return out.transpose(3, 2, 0, 1)
+        return _by_levels(out, np.ascontiguousarray(rows), levels).transpose(3, 2, 0, 1)
     for j, p in enumerate(skel.parents.tolist()[1:], start=1):
         # Rows 0-2 of W_parent @ L_j for every frame at once. Both are affine (row 3 is 0 0 0 1),
         # so W[a, b] = sum_c W_parent[a, c] L_j[c, b] over c < 3, plus W_parent[a, 3] when b = 3.
@@ -74,17 +71,50 @@ def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | 
     return out.transpose(3, 2, 0, 1)
 
 
+_CHUNK = 8192  # joints composed together: a chunk's gathered rows stay in cache, and memory small
+
+
+def _by_levels(out: np.ndarray, rows: np.ndarray, levels: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """`world_transforms` of a wide tree, depth by depth: `out` (4, 4, J, F) holds the root, `rows`
+    (3, 4, J, F) the local rows, both contiguous. Each depth goes in chunks of joints: the parents'
+    and the joints' own rows are gathered, multiplied with joints and frames as one long axis, and
+    put back. Fancy indexing of a whole depth at once and an einsum whose innermost axis was a few
+    frames long took 0.2 s for 200,000 joints."""
+    frames = out.shape[3]
+    top = out[:3]  # contiguous, so `take` reads it in place (it copies a non-contiguous input whole)
+    for kids_all, parents_all in levels:
+        for first in range(0, len(kids_all), _CHUNK):
+            kids = kids_all[first:first + _CHUNK]
+            count = len(kids)
+            n = count * frames
+            parent = np.take(top, parents_all[first:first + _CHUNK], axis=2)
+            step = np.einsum("acn,cbn->abn", parent[:, :3].reshape(3, 3, n),
+                             np.take(rows, kids, axis=2).reshape(3, 4, n))
+            step[:, 3] += parent[:, 3].reshape(3, n)
+            top[:, :, kids] = step.reshape(3, 4, count, frames)
+    out[3, :3] = 0.0
+    out[3, 3] = 1.0
+    return out
+
+
 def _levels(parents: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]] | None:
     """The joints below the root grouped by depth, each group with its parents, in depth order.
     A figure of thousands of segments on few levels then costs a few array operations, not one
     per joint (100,000 segments on the root took 1 s one by one)."""
-    plist = parents.tolist()
-    if any(p >= j for j, p in enumerate(plist[1:], start=1)):
+    count = len(parents)
+    below = parents[1:]
+    if ((below < 0) | (below >= np.arange(1, count))).any():
         return None  # not parent-first: compose one by one
-    depth = [0] * len(plist)
-    for j in range(1, len(plist)):
-        depth[j] = depth[plist[j]] + 1
-    depths = np.asarray(depth[1:], dtype=np.int64)
+    # Depths by pointer jumping: each pass adds the depth of the ancestor a joint points at and
+    # then points at that ancestor's ancestor, so a chain of n joints takes log2(n) passes.
+    up = parents.copy()
+    up[0] = 0
+    depth = np.ones(count, dtype=np.int64)
+    depth[0] = 0
+    while (up != 0).any():
+        depth += depth[up]
+        up = up[up]
+    depths = depth[1:]
     order = np.argsort(depths, kind="stable") + 1
     bounds = np.flatnonzero(np.diff(depths[order - 1])) + 1
     return [(kids, parents[kids]) for kids in np.split(order, bounds)]

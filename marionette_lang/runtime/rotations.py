@@ -7,25 +7,35 @@ right-handed rotation by -a; likewise `Ry`, `Rz`. A segment's rotation is
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 
 
 def euler_matrices(angles: np.ndarray) -> np.ndarray:
     """(..., 3) angles (x, y, z) in radians -> (..., 3, 3) matrices Rz(z) Ry(y) Rx(x)."""
-    # Clockwise angles: substitute -a into the standard right-handed formulas.
-    cx, cy, cz = np.cos(angles[..., 0]), np.cos(angles[..., 1]), np.cos(angles[..., 2])
-    sx, sy, sz = -np.sin(angles[..., 0]), -np.sin(angles[..., 1]), -np.sin(angles[..., 2])
     out = np.empty((*angles.shape[:-1], 3, 3))
-    out[..., 0, 0] = cz * cy
-    out[..., 0, 1] = cz * sy * sx - sz * cx
-    out[..., 0, 2] = cz * sy * cx + sz * sx
-    out[..., 1, 0] = sz * cy
-    out[..., 1, 1] = sz * sy * sx + cz * cx
-    out[..., 1, 2] = sz * sy * cx - cz * sx
-    out[..., 2, 0] = -sy
-    out[..., 2, 1] = cy * sx
-    out[..., 2, 2] = cy * cx
+    for k, entry in enumerate(euler_entries(angles[..., 0], angles[..., 1], angles[..., 2])):
+        out[..., k // 3, k % 3] = entry
     return out
+
+
+def euler_entries(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> Iterator[np.ndarray]:
+    """The nine entries of Rz(z) Ry(y) Rx(x), row by row, each shaped as the angles: what
+    `euler_matrices` stacks, and what a caller with another layout (runtime.fk) stores itself.
+    One at a time, so a caller that stores each holds one entry's memory, not nine."""
+    # Clockwise angles: substitute -a into the standard right-handed formulas.
+    cx, cy, cz = np.cos(x), np.cos(y), np.cos(z)
+    sx, sy, sz = -np.sin(x), -np.sin(y), -np.sin(z)
+    yield cz * cy
+    yield cz * sy * sx - sz * cx
+    yield cz * sy * cx + sz * sx
+    yield sz * cy
+    yield sz * sy * sx + cz * cx
+    yield sz * sy * cx - cz * sx
+    yield -sy
+    yield cy * sx
+    yield cy * cx
 
 
 def euler_quaternions(angles: np.ndarray) -> np.ndarray:

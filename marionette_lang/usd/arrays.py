@@ -26,17 +26,6 @@ class FigureArrays:
     local_rotations: np.ndarray  # (F, J, 4) float64, x y z w, continuous: what the cloud's joint Xforms turn by
 
 
-def _runs(joints: np.ndarray) -> list[tuple[int, int, int]]:
-    """(first joint, past-the-last joint, first segment) of each run of consecutive joints."""
-    runs: list[tuple[int, int, int]] = []
-    for seg, j in enumerate(joints.tolist()):
-        if runs and runs[-1][1] == j:
-            runs[-1] = (runs[-1][0], j + 1, runs[-1][2])
-        else:
-            runs.append((j, j + 1, seg))
-    return runs
-
-
 def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     skel = skeleton(figure.body)
     seg_angles, root_at = sample_figure(figure, frames)
@@ -49,18 +38,19 @@ def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     translations[:, 0] = root_at
     translations += np.float32(0)
     # End joints do not rotate: their identity quaternions are continuous already, so only the
-    # segments' rotations are computed and made continuous, then copied in run by run (the
-    # segments' joints are in segment order, each leaf's end joint right after it).
+    # segments' rotations are computed and made continuous, then copied to the segments' joints.
     order = skel.segment_of[joints]
     quats = continuous(euler_quaternions(seg_angles if np.array_equal(order, np.arange(len(order)))
                                          else seg_angles[:, order]))
     local_rotations = np.zeros((count, size, 4))
     local_rotations[:, :, 3] = 1.0
-    for first, last, seg in _runs(joints):
-        local_rotations[:, first:last] = quats[:, seg:seg + last - first]
-    rotations = local_rotations.astype(np.float32) + np.float32(0)
+    local_rotations[:, joints] = quats
+    rotations = local_rotations.astype(np.float32)
+    rotations += np.float32(0)
     rest = rest_local(figure, skel)
     bind = world_transforms(skel, rest[None])[0]
     world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at))
-    return FigureArrays(skel, rest + 0.0, bind + 0.0, translations, rotations,
+    rest += 0.0  # -0.0 to 0.0 in place: these are large, and their copies were a tenth of this function
+    bind += 0.0
+    return FigureArrays(skel, rest, bind, translations, rotations,
                         np.ones((size, 3), dtype=np.float16), world, local_rotations)
