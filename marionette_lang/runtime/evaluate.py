@@ -14,7 +14,7 @@ from marionette_lang.core.ir import Figure
 from marionette_lang.runtime.cloud import Cloud, sample
 from marionette_lang.runtime.fk import joint_angles, local_transforms, placement_matrix, world_transforms
 from marionette_lang.runtime.inbetween import sample_figure
-from marionette_lang.runtime.skeleton import Skeleton, skeleton
+from marionette_lang.runtime.skeleton import Skeleton, rest_angles, skeleton
 from marionette_lang.runtime.sticks import stick_local, stick_segments
 
 
@@ -36,7 +36,7 @@ def pose_figure(figure: Figure, frames: np.ndarray) -> Posed:
 
 def rest_local(figure: Figure, skel: Skeleton) -> np.ndarray:
     """(J, 4, 4) local transforms of the rest pose: USD's restTransforms, and the bind pose's parts."""
-    rest = np.array([[s.rest for s in figure.body.segments]])
+    rest = rest_angles(figure.body)[None]
     return local_transforms(skel, joint_angles(skel, rest), np.array([figure.body.root_at]))[0]
 
 

@@ -41,8 +41,12 @@ def local_transforms(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) ->
     return local.transpose(3, 2, 0, 1)
 
 
-def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | None = None) -> np.ndarray:
-    """(F, J, 4, 4) local -> world (or skeleton space when `placement` is None)."""
+def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | None = None, *,
+                     in_place: bool = False) -> np.ndarray:
+    """(F, J, 4, 4) local -> world (or skeleton space when `placement` is None). With `in_place`, a
+    wide tree's world transforms may be written over `local`, which the caller no longer needs: a
+    second array of its size (50 MB for 200,000 joints and two frames) costs more to allocate and
+    touch than to compute."""
     frames, joints = local.shape[:2]
     root = local[:, 0] if placement is None else placement @ local[:, 0]
     src = local.transpose(2, 3, 1, 0)  # (4, 4, J, F): no copy when `local_transforms` made it
@@ -55,11 +59,16 @@ def world_transforms(skel: Skeleton, local: np.ndarray, placement: np.ndarray | 
     rows = src[:3]
     if rows.strides[-1] != rows.itemsize:  # frames not contiguous: one copy beats strided rows
         rows = np.ascontiguousarray(rows)
-    out = np.empty((4, 4, joints, frames))
-    out[:, :, 0] = root.transpose(1, 2, 0)
     levels = _levels(skel.parents) if joints > 64 else None
     if levels is not None and len(levels) * 4 < joints:  # a wide tree: compose each depth's joints together
-        return _by_levels(out, np.ascontiguousarray(rows), levels).transpose(3, 2, 0, 1)
+        rows = np.ascontiguousarray(rows)
+        # Over `local` itself when allowed (then `rows` is its top): a chunk reads its joints' rows
+        # before it writes their world transforms, and their parents' were written at a lesser depth.
+        out = src if in_place and placement is None and src.flags.c_contiguous else np.empty((4, 4, joints, frames))
+        out[:, :, 0] = root.transpose(1, 2, 0)
+        return _by_levels(out, rows, levels).transpose(3, 2, 0, 1)
+    out = np.empty((4, 4, joints, frames))
+    out[:, :, 0] = root.transpose(1, 2, 0)
     for j, p in enumerate(skel.parents.tolist()[1:], start=1):
         # Rows 0-2 of W_parent @ L_j for every frame at once. Both are affine (row 3 is 0 0 0 1),
         # so W[a, b] = sum_c W_parent[a, c] L_j[c, b] over c < 3, plus W_parent[a, 3] when b = 3.

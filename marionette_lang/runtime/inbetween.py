@@ -13,6 +13,7 @@ import numpy as np
 from marionette_lang.core.ir import Clip, Figure, Motion, Samples
 from marionette_lang.runtime.curves import bspline, ease_codes, fixed_axes, hold_limits, slerp_angles, spline, warp
 from marionette_lang.runtime.layers import compose
+from marionette_lang.runtime.skeleton import rest_angles
 
 
 def key_arrays(clip: Clip) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -48,7 +49,7 @@ def layered(figure: Figure, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     (the compiler checks exactly these); a figure without sources holds its rest pose."""
     body = figure.body
     if not figure.clips:
-        angles = np.array([s.rest for s in body.segments], dtype=np.float64)
+        angles = rest_angles(body)
         return (np.broadcast_to(angles, (len(frames), *angles.shape)).copy(),
                 np.broadcast_to(np.asarray(body.root_at, dtype=np.float64), (len(frames), 3)).copy())
     per_angle = fixed_axes(body)

@@ -49,7 +49,7 @@ def figure_arrays(figure: Figure, frames: np.ndarray) -> FigureArrays:
     rotations += np.float32(0)
     rest = rest_local(figure, skel)
     bind = world_transforms(skel, rest[None])[0]
-    world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at))
+    world = world_transforms(skel, local_transforms(skel, joint_angles(skel, seg_angles), root_at), in_place=True)
     rest += 0.0  # -0.0 to 0.0 in place: these are large, and their copies were a tenth of this function
     bind += 0.0
     return FigureArrays(skel, rest, bind, translations, rotations,
