@@ -141,8 +141,32 @@ class Bodies:
     def _apply_items(self, decl: Decl, body: BodyDecl) -> BodyDecl:
         path, diags, species = decl.path, self.diags, decl.kind == "species"
         own: set[str] = set()
+        segments = body.segments
+        lengths = units.known(units.LENGTH)
         for item in subtrees(decl.tree):
             data = item.data  # segments first: a large class is mostly segments
+            if data == "segment" and not species:
+                name = str(item.children[0])
+                if name not in own and name != "root":  # a class's segment stated once: most lines of a large class
+                    own.add(name)
+                    seg = segments.get(name)
+                    if seg is None:
+                        seg = segments[name] = SegDecl(name, span(path, item))
+                    for attr in item.children:  # `_apply_attrs`, with its common cases inline
+                        if not isinstance(attr, Tree):
+                            continue  # the segment's name
+                        kind = attr.data
+                        if kind == "parent":
+                            tok = attr.children[0]
+                            seg.parent = (str(tok), path, tok)
+                        elif kind == "length" or kind == "radius":
+                            tok = attr.children[0]
+                            value = lengths.get(str(tok))  # a text seen before: well-formed, its value known
+                            self._dimension(decl, seg, attr, self._number(path, tok, units.LENGTH)
+                                            if value is None else value)
+                        else:
+                            self._apply_attr(decl, body, seg, attr, False)
+                    continue
             if data in ("segment", "root_decl"):
                 name = "root" if data == "root_decl" else str(item.children[0])
                 if name in own:
@@ -175,63 +199,68 @@ class Bodies:
         return body
 
     def _apply_attrs(self, decl: Decl, body: BodyDecl, seg: SegDecl, item: Tree, species: bool) -> None:
+        for attr in item.children:
+            if isinstance(attr, Tree):  # not the segment's name
+                self._apply_attr(decl, body, seg, attr, species)
+
+    def _dimension(self, decl: Decl, seg: SegDecl, attr: Tree, value: float | None) -> None:
+        """A segment's length or radius, `value` as read from `attr` (None where it was reported)."""
+        if value is not None and value < 0:
+            self.diags.error("E037", f"a {attr.data} cannot be negative", span(decl.path, attr))
+        # A bad value was reported; it still counts as stated (no "has no length" after it).
+        setattr(seg, attr.data, value if value is not None and value >= 0 else 0.0)
+
+    def _apply_attr(self, decl: Decl, body: BodyDecl, seg: SegDecl, attr: Tree, species: bool) -> None:
         path = decl.path
         root = seg.name == "root"
-        for attr in item.children:
-            if not isinstance(attr, Tree):
-                continue  # the segment's name
-            kind = attr.data
-            if species and kind not in DIMENSIONS and not (root and kind == "rest_at"):
-                self.diags.error("E034", f"species `{decl.name}` sets `{kind.replace('_', ' ')}` of `{seg.name}`",
-                                 span(path, attr), "a species sets dimensions only (length, radius, stature, scale)")
-                continue
-            if root and kind in ("parent", "length"):
-                self.diags.error("E035", f"the root has no {kind}", span(path, attr),
-                                 "the root is the figure's connection to the world")
-                continue
-            if kind == "parent":
-                tok = attr.children[0]
-                seg.parent = (str(tok), path, tok)
-                continue
-            if kind in ("length", "radius"):
-                value = self._number(path, attr.children[0], units.LENGTH)
-                if value is not None and value < 0:
-                    self.diags.error("E037", f"a {kind} cannot be negative", span(path, attr))
-                # A bad value was reported; it still counts as stated (no "has no length" after it).
-                setattr(seg, kind, value if value is not None and value >= 0 else 0.0)
-                continue
-            where = span(path, attr)
-            if kind == "rest":
-                for av in subtrees(attr):
-                    axis, tok = av.children
-                    value = self._number(path, tok, units.ANGLE)
-                    if value is not None:
-                        seg.rest[AXES.index(str(axis))] = (value, span(path, av))
-            elif kind == "rest_at":
-                vec = [self._number(path, t, units.LENGTH) for t in attr.children]
-                if seg.name != "root":
-                    self.diags.error("E035", "only the root has a rest translation", where,
-                                     "segments are placed by their parent's length")
-                elif vec[0] is not None and vec[1] is not None and vec[2] is not None:
-                    body.root_at = ((vec[0], vec[1], vec[2]), where)
-                    self._own_root_at[decl.name] = body.root_at[0]
-            elif kind == "limit":
-                for ar in subtrees(attr):
-                    axis, lo_tok, hi_tok = ar.children
-                    lo = self._number(path, lo_tok, units.ANGLE)
-                    hi = self._number(path, hi_tok, units.ANGLE)
-                    if lo is None or hi is None:
-                        continue
-                    if lo > hi:
-                        self.diags.error("E037", f"limit {axis} {lo_tok}..{hi_tok} has its low end above its high end",
-                                         span(path, ar), f"write `{axis} {hi_tok}..{lo_tok}`")
-                        continue
-                    seg.limits[AXES.index(str(axis))] = (lo, hi, span(path, ar))
-            elif kind == "lock":
-                axis, cond, thr = attr.children
-                value = self._number(path, thr, units.ANGLE)
+        kind = attr.data
+        if species and kind not in DIMENSIONS and not (root and kind == "rest_at"):
+            self.diags.error("E034", f"species `{decl.name}` sets `{kind.replace('_', ' ')}` of `{seg.name}`",
+                             span(path, attr), "a species sets dimensions only (length, radius, stature, scale)")
+            return
+        if root and kind in ("parent", "length"):
+            self.diags.error("E035", f"the root has no {kind}", span(path, attr),
+                             "the root is the figure's connection to the world")
+            return
+        if kind == "parent":
+            tok = attr.children[0]
+            seg.parent = (str(tok), path, tok)
+            return
+        if kind in ("length", "radius"):
+            self._dimension(decl, seg, attr, self._number(path, attr.children[0], units.LENGTH))
+            return
+        where = span(path, attr)
+        if kind == "rest":
+            for av in subtrees(attr):
+                axis, tok = av.children
+                value = self._number(path, tok, units.ANGLE)
                 if value is not None:
-                    seg.lock = Lock(AXES.index(str(axis)), AXES.index(str(cond)), value, where)
+                    seg.rest[AXES.index(str(axis))] = (value, span(path, av))
+        elif kind == "rest_at":
+            vec = [self._number(path, t, units.LENGTH) for t in attr.children]
+            if seg.name != "root":
+                self.diags.error("E035", "only the root has a rest translation", where,
+                                 "segments are placed by their parent's length")
+            elif vec[0] is not None and vec[1] is not None and vec[2] is not None:
+                body.root_at = ((vec[0], vec[1], vec[2]), where)
+                self._own_root_at[decl.name] = body.root_at[0]
+        elif kind == "limit":
+            for ar in subtrees(attr):
+                axis, lo_tok, hi_tok = ar.children
+                lo = self._number(path, lo_tok, units.ANGLE)
+                hi = self._number(path, hi_tok, units.ANGLE)
+                if lo is None or hi is None:
+                    continue
+                if lo > hi:
+                    self.diags.error("E037", f"limit {axis} {lo_tok}..{hi_tok} has its low end above its high end",
+                                     span(path, ar), f"write `{axis} {hi_tok}..{lo_tok}`")
+                    continue
+                seg.limits[AXES.index(str(axis))] = (lo, hi, span(path, ar))
+        elif kind == "lock":
+            axis, cond, thr = attr.children
+            value = self._number(path, thr, units.ANGLE)
+            if value is not None:
+                seg.lock = Lock(AXES.index(str(axis)), AXES.index(str(cond)), value, where)
 
     def _number(self, path: str, tok: Token, kind: str) -> float | None:
         return units.token_quantity(path, tok, kind, self.diags)
@@ -341,18 +370,25 @@ class Bodies:
         while stack:
             n = stack.pop()
             order.append(n)
-            stack.extend(reversed(children[n]))
-        placed = set(order)  # a set: a list's `in` would make a long chain cost its length squared
-        missing = [n for n in segs if n not in placed and n != "root"]
-        if missing:
-            self._report_cycles(missing, segs)
+            below = children[n]
+            if below:
+                stack.extend(reversed(below))
+        if len(order) != len(children):  # each name is placed once at most: some are not, in a cycle
+            placed = set(order)  # a set: a list's `in` would make a long chain cost its length squared
+            self._report_cycles([n for n in segs if n not in placed and n != "root"], segs)
             return None
         default_radius = body_decl.default_radius if body_decl.default_radius is not None else DEFAULT_RADIUS
         index = {n: i for i, n in enumerate(order)}
-        out: list[Segment] = []
-        for n in order:
-            seg = segs.get(n, root) if n != "root" else root
-            out.append(self._segment(seg, index, default_radius))
+        out: list[Segment] = [self._segment(root, index, default_radius)]
+        add = out.append
+        for n in order[1:]:
+            seg = segs[n]
+            if seg.rest or seg.limits or seg.lock is not None:
+                add(self._segment(seg, index, default_radius))
+            else:  # most segments: nothing to check (`_segment`'s first case, without the call)
+                radius = seg.radius
+                add(Segment(n, index[seg.parent[0]], seg.length, default_radius if radius is None else radius,  # type: ignore[index,arg-type]
+                            _ZERO, _FREE, None, seg.span))
         root_at = body_decl.root_at[0] if body_decl.root_at else (0.0, 0.0, 0.0)
         return Body(name, "class", name, lineage, tuple(out), root_at, body_decl.stature, decl.span)
 

@@ -57,8 +57,14 @@ def _keys(node: Tree) -> Iterator[tuple[str, Tree]]:
 def _plain_segment(node: Tree) -> bool:
     """A segment or root line that sets each attribute once and has no per-axis list: most lines
     of a large class, told in one pass over its children instead of `_keys`'s."""
-    kinds = [c.data for c in node.children if isinstance(c, Tree)]
-    return len(kinds) == len(set(kinds)) and "rest" not in kinds and "limit" not in kinds
+    seen: set[str] = set()
+    for c in node.children:
+        if isinstance(c, Tree):
+            kind = c.data
+            if kind in seen or kind == "rest" or kind == "limit":
+                return False
+            seen.add(kind)
+    return True
 
 
 def check_repeats(parsed: ParsedFile, diags: Diagnostics) -> None:

@@ -30,7 +30,7 @@ class Lock:
     span: Span
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, init=False)
 class Segment:
     name: str
     parent: int  # index into Body.segments; -1 for the root
@@ -40,6 +40,13 @@ class Segment:
     limits: tuple[tuple[float, float] | None, ...]  # per axis; None is unbounded
     lock: Lock | None
     span: Span
+
+    def __init__(self, name: str, parent: int, length: float, radius: float, rest: Vec3,
+                 limits: tuple[tuple[float, float] | None, ...], lock: Lock | None, span: Span) -> None:
+        # One dict update instead of the frozen dataclass's eight `object.__setattr__` calls (as
+        # `Span` does): a large class makes 100,000 segments, and they were a tenth of its bodies stage.
+        self.__dict__.update(name=name, parent=parent, length=length, radius=radius, rest=rest, limits=limits,
+                             lock=lock, span=span)
 
 
 @dataclass(frozen=True)
