@@ -90,18 +90,22 @@ def test_world_transforms_apply_the_placement(frames: int) -> None:
     np.testing.assert_allclose(world[:, 0, :3, 3], [[1, 2, 3]] * frames)
 
 
-@pytest.mark.parametrize("joints", [65, 300, 5000])
+@pytest.mark.parametrize("joints", [65, 300, 5000, 20000])
 def test_wide_trees_compose_by_depth_exactly_as_one_by_one(joints: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A tree of many joints on few levels is composed a depth at a time (fk._levels); the
-    result is bit for bit the joint-by-joint composition, on random wide trees."""
+    """A tree of many joints on few levels is composed a depth at a time (fk._levels), in chunks
+    of joints (20,000 joints: several), and may be written over its local transforms; the result
+    is bit for bit the joint-by-joint composition, on random wide trees."""
     from marionette_lang.runtime import fk
 
     rng = np.random.default_rng(joints)
     parents = np.array([-1] + [int(rng.integers(0, min(j, 4))) for j in range(1, joints)])
     skel = Skeleton(tuple(f"j{i}" for i in range(joints)), parents, np.zeros(joints, dtype=np.int64),
                     rng.random(joints), rng.random(joints))
-    local = fk.local_transforms(skel, rng.normal(size=(4, joints, 3)), rng.normal(size=(4, 3)))
+    angles, root_at = rng.normal(size=(4, joints, 3)), rng.normal(size=(4, 3))
+    local = fk.local_transforms(skel, angles, root_at)
     assert fk._levels(parents) is not None and len(fk._levels(parents)) * 4 < joints
     by_depth = fk.world_transforms(skel, local)
+    over_local = fk.world_transforms(skel, fk.local_transforms(skel, angles, root_at), in_place=True)
     monkeypatch.setattr(fk, "_levels", lambda parents: None)
-    assert np.array_equal(by_depth, fk.world_transforms(skel, local))
+    one_by_one = fk.world_transforms(skel, local)
+    assert np.array_equal(by_depth, one_by_one) and np.array_equal(over_local, one_by_one)

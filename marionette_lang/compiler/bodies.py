@@ -342,7 +342,7 @@ class Bodies:
         segs = body_decl.segments
         root = segs.get("root") or SegDecl("root", decl.span)
         ok = True
-        children: dict[str, list[str]] = {n: [] for n in ["root", *segs]}
+        children: dict[str, list[str]] = {}  # only names that have children: no list per leaf
         for seg in segs.values():
             if seg.name == "root":
                 continue
@@ -352,13 +352,17 @@ class Bodies:
                             "add `parent NAME` (`parent root` attaches it to the figure's root)")
                 ok = False
             else:
-                below = children.get(parent[0])
-                if below is None:
-                    diags.error("E030", f"unknown parent `{parent[0]}` of segment `{seg.name}`", seg.parent_span(),
-                                did_you_mean(parent[0], ["root", *segs]))
-                    ok = False
+                above = parent[0]
+                if above in segs or above == "root":
+                    below = children.get(above)
+                    if below is None:
+                        children[above] = [seg.name]
+                    else:
+                        below.append(seg.name)
                 else:
-                    below.append(seg.name)
+                    diags.error("E030", f"unknown parent `{above}` of segment `{seg.name}`", seg.parent_span(),
+                                did_you_mean(above, ["root", *segs]))
+                    ok = False
             if seg.length is None:
                 diags.error("E038", f"segment `{seg.name}` has no length", seg.span,
                             "add `length 0cm` for a joint with no extent")
@@ -370,10 +374,10 @@ class Bodies:
         while stack:
             n = stack.pop()
             order.append(n)
-            below = children[n]
-            if below:
+            below = children.get(n)
+            if below is not None:
                 stack.extend(reversed(below))
-        if len(order) != len(children):  # each name is placed once at most: some are not, in a cycle
+        if len(order) != len(segs) + ("root" not in segs):  # each name is placed once at most: some are not, in a cycle
             placed = set(order)  # a set: a list's `in` would make a long chain cost its length squared
             self._report_cycles([n for n in segs if n not in placed and n != "root"], segs)
             return None

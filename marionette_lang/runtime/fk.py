@@ -36,7 +36,7 @@ def local_transforms(skel: Skeleton, angles: np.ndarray, root_at: np.ndarray) ->
     for k, entry in enumerate(euler_entries(rows[0], rows[1], rows[2])):
         local[k // 3, k % 3] = entry
     local[2, 3] = skel.offsets[:, None]
-    local[:3, 3, 0] = np.asarray(root_at).T
+    local[:3, 3, 0] = np.broadcast_to(root_at, (frames, 3)).T
     local[3, 3] = 1.0
     return local.transpose(3, 2, 0, 1)
 
