@@ -43,10 +43,18 @@ class Segment:
 
     def __init__(self, name: str, parent: int, length: float, radius: float, rest: Vec3,
                  limits: tuple[tuple[float, float] | None, ...], lock: Lock | None, span: Span) -> None:
-        # One dict update instead of the frozen dataclass's eight `object.__setattr__` calls (as
-        # `Span` does): a large class makes 100,000 segments, and they were a tenth of its bodies stage.
-        self.__dict__.update(name=name, parent=parent, length=length, radius=radius, rest=rest, limits=limits,
-                             lock=lock, span=span)
+        # Stored straight into the instance's dict instead of the frozen dataclass's eight
+        # `object.__setattr__` calls (as `Span` does): a large class makes 100,000 segments, and
+        # they were a tenth of its bodies stage.
+        d = self.__dict__
+        d["name"] = name
+        d["parent"] = parent
+        d["length"] = length
+        d["radius"] = radius
+        d["rest"] = rest
+        d["limits"] = limits
+        d["lock"] = lock
+        d["span"] = span
 
 
 @dataclass(frozen=True)
