@@ -56,15 +56,11 @@ def _keys(node: Tree) -> Iterator[tuple[str, Tree]]:
 
 def _plain_segment(node: Tree) -> bool:
     """A segment or root line that sets each attribute once and has no per-axis list: most lines
-    of a large class, told in one pass over its children instead of `_keys`'s."""
-    seen: set[str] = set()
-    for c in node.children:
-        if isinstance(c, Tree):
-            kind = c.data
-            if kind in seen or kind == "rest" or kind == "limit":
-                return False
-            seen.add(kind)
-    return True
+    of a large class, told with one set of its attributes' kinds instead of `_keys`'s pass."""
+    children = node.children
+    attrs = children[1:] if node.data == "segment" else children  # a segment's first child is its name
+    kinds = {c.data for c in attrs if isinstance(c, Tree)}
+    return len(kinds) == len(attrs) and "rest" not in kinds and "limit" not in kinds
 
 
 def check_repeats(parsed: ParsedFile, diags: Diagnostics) -> None:
