@@ -132,15 +132,16 @@ def output_bytes(scene: Scene, text: bool, bake: bool) -> int:
 def path_chars(body: Body) -> int:
     """Characters of a body's USD joint paths (`root/spine/neck`, and `.../hand_end` at each leaf),
     summed in one pass over the segments, whose parents come first: no path is built."""
+    names = [len(seg.name) for seg in body.segments]
     length: list[int] = []
-    leaf = [True] * len(body.segments)
-    for seg in body.segments:
-        own = len(seg.name) + (length[seg.parent] + 1 if seg.parent >= 0 else 0)
-        length.append(own)
-        if seg.parent >= 0:
-            leaf[seg.parent] = False
-    return sum(length) + sum(n + 1 + len(s.name) + 4 for n, s, is_leaf in
-                             zip(length, body.segments, leaf, strict=True) if is_leaf)
+    grow = length.append
+    for seg, own in zip(body.segments, names, strict=True):
+        parent = seg.parent
+        grow(own + length[parent] + 1 if parent >= 0 else own)
+    parents = {seg.parent for seg in body.segments}
+    # each leaf's end joint: its path, a slash, its name and `_end`
+    ends = sum(length[i] + names[i] + 5 for i in range(len(names)) if i not in parents)
+    return sum(length) + ends
 
 
 def path_bytes(bodies: Iterable[Body]) -> int:

@@ -316,7 +316,10 @@ def _joint_tree(layer: Sdf.Layer, cloud: Sdf.PrimSpec, geo: FigureGeometry, pare
 
 def _posed(local: np.ndarray, joints: np.ndarray, world: np.ndarray) -> np.ndarray:
     """(N, 3) points in their joints' frames through (F, J, 4, 4) transforms: (F, N, 3)."""
-    return np.einsum("fnij,nj->fni", world[:, :, :3, :3][:, joints], local) + world[:, :, :3, 3][:, joints]
+    at = world[:, :, :3, 3][:, joints]
+    if not local[:, :2].any():  # on the joints' z axes (the sticks' ends): the einsum's other terms are zeros
+        return world[:, :, :3, 2][:, joints] * local[:, 2:] + at
+    return np.einsum("fnij,nj->fni", world[:, :, :3, :3][:, joints], local) + at
 
 
 def _sticks(layer: Sdf.Layer, root: Sdf.PrimSpec, geo: FigureGeometry, bind: np.ndarray, move: Motion,
